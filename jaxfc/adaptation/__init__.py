@@ -4,6 +4,8 @@
 * :class:`ProjectionLaw` - wraps a gradient law and projects each column on
   ``|Theta_j| <= theta_max_j`` (3.32, 3.38, 3.44), built from :class:`EllipsoidBound`
   and :func:`project`.
+* :class:`RectangularProjectionLaw` - wraps any law and keeps every gain between its own
+  ``min`` and ``max`` (4.30-4.40), built from :func:`rectangular_project`.
 * :class:`DeadZone` - wraps any law with the continuous dead zone (3.42, 3.43).
 * :class:`BarrierLaw` - the barrier-Lyapunov-function law (3.47-3.58).
 * :class:`PositiveMuModification` with :class:`ProjectedActuatorModel` - the positive
@@ -15,6 +17,7 @@ laws of the form ``Theta' = Gamma Y`` implement :class:`AbstractGradientLaw`. Re
     QuadraticLaw(gamma)                                        # (3.26)
     ProjectionLaw(QuadraticLaw(gamma), theta_max, eps)         # (3.38)
     DeadZone(ProjectionLaw(QuadraticLaw(gamma), theta_max, eps), e0, delta)  # (3.43)
+    RectangularProjectionLaw(QuadraticLaw(gamma), lower, upper, delta)  # (4.40)
     BarrierLaw(gamma, m_weight, f_max)                         # (3.58)
     ProjectionLaw(BarrierLaw(gamma, m_weight, f_max), theta_max, eps)  # BLF, bounded gains
 """
@@ -33,3 +36,5 @@ from .projection import EllipsoidBound as EllipsoidBound
 from .projection import ProjectionLaw as ProjectionLaw
 from .projection import project as project
 from .quadratic import QuadraticLaw as QuadraticLaw
+from .rectangular import RectangularProjectionLaw as RectangularProjectionLaw
+from .rectangular import rectangular_project as rectangular_project
