@@ -16,10 +16,10 @@ from . import config as C
 from .actuators import SecondOrderActuator
 from .adaptation import BarrierLaw, DeadZone, ProjectionLaw, QuadraticLaw
 from .closed_loop import PitchClosedLoop, PlantDynamics, PlantSensing
-from .estimators import ExtendedKalmanFilter
 from .commands import RampCommand, TabulatedCommand
 from .controllers import adaptive_pd, adaptive_pid, design_gain_schedule
 from .disturbances import NoWind, SyntheticWind
+from .estimators import ExtendedKalmanFilter
 from .plants import FlexiblePitchPlant, RigidPitchPlant, SimplifiedPitchPlant
 from .reference import IntegralReference, SecondOrderReference
 from .schedule import Schedule
@@ -60,11 +60,18 @@ def build_controller(section, nominal: LaunchVehicle, t_final: float):
     """The autopilot of a controller section, designed on the nominal vehicle."""
     if isinstance(section, C.GainScheduledSection):
         times = np.arange(0.0, t_final + section.design_interval_s, section.design_interval_s)
-        pole = section.integral_pole_rad_s if section.kind == "gain_scheduled_pid" else None
-        return design_gain_schedule(nominal, times, section.omega_rad_s, section.zeta, pole)
+        if section.reference_time_s is None:
+            omega, zeta, pole = section.omega_rad_s, section.zeta, section.integral_pole_rad_s
+        else:  # the pole schedule at the design times
+            omega, zeta, pole = (
+                np.array([section.pole_values(k, t) for t in times]) for k in C.SCHEDULED_KEYS
+            )
+        pole = pole if section.kind == "gain_scheduled_pid" else None
+        return design_gain_schedule(nominal, times, omega, zeta, pole)
     q = None if section.q_weight is None else jnp.diag(_f(section.q_weight))
+    knots = None if section.reference_time_s is None else _f(section.reference_time_s)
     if section.kind == "adaptive_pd":
-        ref = SecondOrderReference(_f(section.omega_rad_s), _f(section.zeta))
+        ref = SecondOrderReference(_f(section.omega_rad_s), _f(section.zeta), knots)
         law = build_law(section, ref)
         return _checked(adaptive_pd(nominal, ref, law, q, section.design_time_s), section)
     ref = IntegralReference(
@@ -72,6 +79,7 @@ def build_controller(section, nominal: LaunchVehicle, t_final: float):
         _f(section.zeta),
         _f(section.integral_pole_rad_s),
         zero_lag=section.zero_lag_reference,
+        knots=knots,
     )
     law = build_law(section, ref)
     return _checked(adaptive_pid(nominal, ref, law, q, section.design_time_s), section)
@@ -85,14 +93,17 @@ def build_law(section, reference):
     if section.law == "barrier":
         from .linalg import solve_lyapunov
 
-        a_m, _ = reference.matrices(0.0)
+        # M is fixed (A.4); with a time-varying model it is designed at the design time.
+        a_m, _ = reference.matrices(section.design_time_s)
         m = solve_lyapunov(a_m, jnp.diag(_f(section.barrier_error_weight)))
         return BarrierLaw(_f(section.gamma), m, _f(section.barrier_f_max))
     law = base
     if section.law in ("projection", "projection_dead_zone"):
         law = ProjectionLaw(base, _f([section.theta_max]), _f(section.projection_epsilon))
     if section.law in ("dead_zone", "projection_dead_zone"):
-        law = DeadZone(law, _f(np.radians(section.dead_zone_radius_deg)), _f(section.dead_zone_delta))
+        law = DeadZone(
+            law, _f(np.radians(section.dead_zone_radius_deg)), _f(section.dead_zone_delta)
+        )
     return law
 
 

@@ -160,19 +160,38 @@ class SyntheticWindSection(_Strict):
 WindSection = Annotated[NoWindSection | SyntheticWindSection, Field(discriminator="kind")]
 
 
-class GainScheduledSection(_Strict):
+# A pole-placement number: a constant, or its values at controller.reference_time_s.
+Scheduled = FiniteFloat | list[FiniteFloat]
+SCHEDULED_KEYS = ("omega_rad_s", "zeta", "integral_pole_rad_s")
+
+
+class _PoleSection(_Strict):
+    """The closed-loop (gain-scheduled) or reference-model (adaptive) poles: a second-order
+    pair ``(omega_rad_s, zeta)`` and, for the PIDs, a real pole ``integral_pole_rad_s``.
+
+    Each is a number (constant over the flight) or a list of values at the flight times
+    ``reference_time_s`` (s, strictly increasing), interpolated linearly and held beyond
+    the ends: the time-varying reference model ``omega_m(t), zeta_m(t)`` of section 3.5.
+    """
+
+    omega_rad_s: Scheduled = 3.5
+    zeta: Scheduled = 0.7
+    integral_pole_rad_s: Scheduled = 0.5
+    reference_time_s: list[FiniteFloat] | None = None
+
+    def pole_values(self, key: str, t: float) -> float:
+        """The value of ``key`` (one of :data:`SCHEDULED_KEYS`) at flight time ``t`` (s)."""
+        v = getattr(self, key)
+        return float(np.interp(t, self.reference_time_s, v)) if isinstance(v, list) else float(v)
+
+
+class GainScheduledSection(_PoleSection):
     kind: Literal["gain_scheduled_pd", "gain_scheduled_pid"]
-    omega_rad_s: PositiveFloat = 3.5
-    zeta: PositiveFloat = 0.7
-    integral_pole_rad_s: PositiveFloat = 0.5
     design_interval_s: PositiveFloat = 1.0
 
 
-class AdaptiveSection(_Strict):
+class AdaptiveSection(_PoleSection):
     kind: Literal["adaptive_pd", "adaptive_pid"]
-    omega_rad_s: FiniteFloat = 3.5
-    zeta: FiniteFloat = 0.7
-    integral_pole_rad_s: FiniteFloat = 0.5
     gamma: list[FiniteFloat] = [1.0e4, 1.0e4, 1.0e4]
     zero_lag_reference: bool = False
     q_weight: list[FiniteFloat] | None = None
@@ -265,6 +284,7 @@ def _format_pydantic(err: ValidationError, source: str) -> str:
 
 def _check_rules(cfg: RunConfig, source: str) -> None:
     c = cfg.controller
+    _check_poles(c, source)
     if isinstance(c, AdaptiveSection):
         size = 3 if c.kind == "adaptive_pid" else 2
         if c.zero_lag_reference and c.kind != "adaptive_pid":
@@ -282,16 +302,6 @@ def _check_rules(cfg: RunConfig, source: str) -> None:
                 raise ConfigError(
                     f"{source}: controller.gamma[{i}] = {g}: adaptation rates must be > 0"
                 )
-        a_m = _reference_matrix(c)
-        if not is_hurwitz(a_m):
-            eig = np.linalg.eigvals(a_m)
-            raise ConfigError(
-                f"{source}: controller (omega_rad_s={c.omega_rad_s}, zeta={c.zeta}"
-                + (f", integral_pole_rad_s={c.integral_pole_rad_s}" if size == 3 else "")
-                + f"): the reference model is not Hurwitz (eigenvalues {np.round(eig, 4)}); "
-                "every eigenvalue needs a negative real part: use omega, zeta (and the "
-                "integral pole) > 0"
-            )
         needs = {
             "projection": ("theta_max",),
             "projection_dead_zone": ("theta_max", "dead_zone_radius_deg"),
@@ -359,9 +369,53 @@ def _check_increasing(source, name, knots, values):
         raise ConfigError(f"{source}: {err}") from None
 
 
-def _reference_matrix(c: AdaptiveSection) -> np.ndarray:
-    w, z, p = c.omega_rad_s, c.zeta, c.integral_pole_rad_s
-    if c.kind == "adaptive_pd":
+def _check_poles(c: GainScheduledSection | AdaptiveSection, source: str) -> None:
+    """The pole schedule: lists need ``reference_time_s`` (increasing, same length), and
+    the poles must be stable at every knot (then also in between: interpolated positive
+    numbers stay positive)."""
+    lists = [k for k in SCHEDULED_KEYS if isinstance(getattr(c, k), list)]
+    knots = c.reference_time_s
+    if knots is None:
+        if lists:
+            raise ConfigError(
+                f"{source}: controller.{lists[0]} = {getattr(c, lists[0])}: a list is a "
+                "schedule over flight time and needs controller.reference_time_s (the knots, "
+                "s) of the same length; give a single number for a constant value"
+            )
+    else:
+        if not lists:
+            raise ConfigError(
+                f"{source}: controller.reference_time_s = {knots}: none of "
+                f"{', '.join('controller.' + k for k in SCHEDULED_KEYS)} is a list, so there "
+                "is nothing to schedule; remove reference_time_s or give lists of values"
+            )
+        _check_increasing(source, "controller.reference_time_s", knots, None)
+        for k in lists:
+            if len(getattr(c, k)) != len(knots):
+                raise ConfigError(
+                    f"{source}: controller.{k} = {getattr(c, k)}: has {len(getattr(c, k))} "
+                    f"values but controller.reference_time_s has {len(knots)} knots; they "
+                    "must match"
+                )
+    pid = c.kind in ("adaptive_pid", "gain_scheduled_pid")
+    for i, t in enumerate(knots or [0.0]):
+        w, z, p = (c.pole_values(k, t) for k in SCHEDULED_KEYS)
+        a_m = _reference_matrix(w, z, p, pid)
+        if not is_hurwitz(a_m):
+            at = f" at reference_time_s[{i}] = {t} s" if knots else ""
+            eig = np.linalg.eigvals(a_m)
+            raise ConfigError(
+                f"{source}: controller (omega_rad_s={w}, zeta={z}"
+                + (f", integral_pole_rad_s={p}" if pid else "")
+                + f"){at}: the reference model is not Hurwitz (eigenvalues "
+                f"{np.round(eig, 4)}); every eigenvalue needs a negative real part: use "
+                "omega, zeta (and the integral pole) > 0"
+            )
+
+
+def _reference_matrix(w: float, z: float, p: float, integral: bool) -> np.ndarray:
+    """``A_m`` of the pole pair (and integral pole) at one frozen time."""
+    if not integral:
         return np.array([[0.0, 1.0], [-(w**2), -2 * z * w]])
     a1, a2, a3 = -(w**2 + 2 * z * w * p), -(2 * z * w + p), -(w**2) * p
     return np.array([[0.0, 1.0, 0.0], [a1, a2, a3], [1.0, 0.0, 0.0]])

@@ -74,22 +74,24 @@ def _gains(mu_alpha, mu_c, omega, zeta, pole):
 def design_gain_schedule(
     vehicle: LaunchVehicle,
     times: Float[Array, " k"],
-    omega: float,
-    zeta: float,
-    integral_pole: float | None = None,
+    omega,
+    zeta,
+    integral_pole=None,
 ) -> GainScheduledPID:
     """Gain schedules from the frozen-time pole-placement rule (module docstring).
 
     Args:
         vehicle: the nominal vehicle the gains are designed on.
-        times: design times (s), strictly increasing.
-        omega: closed-loop rigid-body natural frequency (rad/s).
-        zeta: its damping ratio.
-        integral_pole: ``p`` (rad/s) of the PID's extra real pole; ``None`` designs a PD.
+        times: design times (s), strictly increasing, shape ``(k,)``.
+        omega: closed-loop rigid-body natural frequency (rad/s): a number, or one value
+            per design time (a time-varying design, section 3.5).
+        zeta: its damping ratio, likewise.
+        integral_pole: ``p`` (rad/s) of the PID's extra real pole (a number or one per
+            design time); ``None`` designs a PD.
     """
     times = jnp.asarray(times, dtype=float)
     coeffs = jax.vmap(vehicle.coefficients)(times)
-    pole = 0.0 if integral_pole is None else float(integral_pole)
+    pole = 0.0 if integral_pole is None else integral_pole
     k_a, k_r, k_i = _gains(coeffs.mu_alpha, coeffs.mu_c, omega, zeta, pole)
     if not np.all(np.isfinite(np.asarray(k_a))):
         raise ValueError("design_gain_schedule: mu_c vanishes at a design time; gains undefined")

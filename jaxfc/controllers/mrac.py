@@ -47,6 +47,11 @@ In both, ``e = x_aug - x_m`` and the update law receives ``P B`` with ``P`` solv
 ``A_m^T P + P A_m = -Q`` and ``B`` the known input direction ``[0, 1(, 0)]``: the
 unknown control effectiveness ``mu_c > 0`` is absorbed into ``Gamma`` (the usual MRAC
 assumption that only its sign is known).
+
+With a time-varying reference model (``omega_m(t)``, ``zeta_m(t)`` at knots, section 3.5;
+:mod:`jaxfc.reference`) ``A_m``, ``B_m`` and ``P`` are evaluated at each ``t``, and the
+initial gains match the model at the design time (:func:`matching_gains`); the ideal
+gains then move with the model as well as with the vehicle, which the update law tracks.
 """
 
 from __future__ import annotations
@@ -55,7 +60,7 @@ from collections.abc import Callable
 
 import equinox as eqx
 import jax.numpy as jnp
-from jaxtyping import Array, Float, PyTree
+from jaxtyping import Array, ArrayLike, Float, PyTree
 
 from ..adaptation import AbstractUpdateLaw, AdaptationContext
 from ..linalg import solve_lyapunov
@@ -243,22 +248,23 @@ class MRAC(AbstractController):
 
 
 def matching_gains(
-    mu_alpha: Scalar, mu_c: Scalar, reference: AbstractReferenceModel
+    mu_alpha: Scalar, mu_c: Scalar, reference: AbstractReferenceModel, t: ArrayLike = 0.0
 ) -> Float[Array, "p 1"]:
-    """The ideal gains ``Theta*`` that satisfy the matching condition (eq. 2.16, A.40).
+    """The ideal gains ``Theta*`` that satisfy the matching condition (eq. 2.16, A.40)
+    with the reference model at time ``t`` (s; it matters for a time-varying model).
 
     PD: ``K* = [(mu_alpha + omega^2) / mu_c, 2 zeta omega / mu_c]``, ``L* = omega^2/mu_c``.
     PID: ``K_1* = [(a1 - mu_alpha) / mu_c, a2 / mu_c]``, ``K_I* = a3 / mu_c`` (and, with
     the zero-lag reference model, the feed-forward ``L* = b / mu_c``).
     """
     if isinstance(reference, IntegralReference):
-        a1, a2, a3 = reference.coefficients()
+        a1, a2, a3 = reference.coefficients(t)
         gains = [(a1 - mu_alpha) / mu_c, a2 / mu_c, a3 / mu_c]
         if reference.zero_lag:
-            gains.append(reference.command_gain() / mu_c)
+            gains.append(reference.command_gain(t) / mu_c)
         gains = jnp.stack(gains)
     elif isinstance(reference, SecondOrderReference):
-        w, z = reference.omega, reference.zeta
+        w, z = reference.parameters(t)
         gains = jnp.stack([(mu_alpha + w**2) / mu_c, 2 * z * w / mu_c, w**2 / mu_c])
     else:
         raise TypeError(f"matching_gains: no matching rule for {type(reference).__name__}")
@@ -268,7 +274,8 @@ def matching_gains(
 def _mrac(vehicle, reference, law, q_weight, design_time, integral):
     c = vehicle.coefficients(design_time)
     q = jnp.eye(reference.size) if q_weight is None else jnp.asarray(q_weight, dtype=float)
-    return MRAC(reference, law, q, matching_gains(c.mu_alpha, c.mu_c, reference), integral)
+    gains = matching_gains(c.mu_alpha, c.mu_c, reference, design_time)
+    return MRAC(reference, law, q, gains, integral)
 
 
 def adaptive_pd(
