@@ -12,6 +12,7 @@ import itertools
 import json
 import tomllib
 from pathlib import Path
+from typing import NamedTuple
 
 import equinox as eqx
 import jax
@@ -30,6 +31,13 @@ __all__ = [
     "with_controller",
     "compare_controllers",
     "perturbation_corners",
+    "corner_values",
+    "perturbed_configs",
+    "fly_perturbed",
+    "nominal_and_corners",
+    "worst_case",
+    "find_threshold",
+    "ThresholdSearch",
     "window_peak",
     "write_table",
 ]
@@ -90,39 +98,206 @@ def compare_controllers(cfg: C.RunConfig, controllers: dict[str, dict]) -> dict[
 
 _simulate_batch = eqx.filter_jit(simulate)
 
+# A corner range is a magnitude ``r`` (the corners are ``-r`` and ``+r``) or a pair
+# ``(low, high)`` for a perturbation that is not symmetric (the sensed mode slope's
+# "+100 % or sign reversal" is ``(-2.0, 1.0)``).
+CornerRange = float | tuple[float, float]
+
+
+def corner_values(ranges: dict[str, CornerRange]) -> list[dict[str, float]]:
+    """Every corner of ``ranges``: ``{name: value}`` per combination of low/high values,
+    low first and the first name varying slowest (``itertools.product`` order).
+
+    Raises:
+        ConfigError: a range that is not a number or a ``(low, high)`` pair with
+            ``low < high``.
+    """
+    ends = {}
+    for name, spec in ranges.items():
+        if isinstance(spec, int | float):
+            lo, hi = -abs(float(spec)), abs(float(spec))
+        elif isinstance(spec, tuple | list) and len(spec) == 2:
+            lo, hi = (float(v) for v in spec)
+        else:
+            raise C.ConfigError(
+                f"perturbation range {name} = {spec!r}: must be a magnitude r (corners -r, +r) "
+                "or a pair (low, high)"
+            )
+        if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
+            raise C.ConfigError(
+                f"perturbation range {name} = {spec!r}: the corners ({lo}, {hi}) must be "
+                "finite with low < high"
+            )
+        ends[name] = (lo, hi)
+    names = list(ends)
+    return [
+        dict(zip(names, values, strict=True))
+        for values in itertools.product(*(ends[n] for n in names))
+    ]
+
+
+def perturbed_configs(cfg: C.RunConfig, perturbations: list[dict[str, float]]) -> list[C.RunConfig]:
+    """``cfg`` with each ``perturbation`` applied over its ``[perturbation]`` section,
+    validated (an unknown quantity or a value out of its bounds raises a ConfigError)."""
+    out = []
+    for i, pert in enumerate(perturbations):
+        d = cfg.to_dict()
+        d["perturbation"].update(pert)
+        out.append(C.parse_config(d, source=f"{cfg.run.name}[perturbation {i}]"))
+    return out
+
+
+def fly_perturbed(
+    cfg: C.RunConfig, perturbations: list[dict[str, float]], save_history: bool = False
+):
+    """Fly ``cfg``'s controller on every perturbation of its plant as ONE batched solve
+    (:meth:`BatchedSystem.stacked`); every case sees the noise of case 0 of the run's
+    seed, i.e. the same noise as the single run of ``cfg``.
+
+    Returns the batched :class:`~jaxfc.simulate.SimulationResult` (leading case axis).
+    A case that diverges is flagged in ``status``; it never stops the batch.
+    """
+    if not perturbations:
+        raise C.ConfigError(f"{cfg.run.name}: fly_perturbed needs at least one perturbation")
+    loops = [build_closed_loop(c) for c in perturbed_configs(cfg, perturbations)]
+    keys = jax.vmap(lambda i: case_key(cfg.run.seed, i))(jnp.zeros(len(loops), int))
+    run = cfg.run
+    return jax.block_until_ready(
+        _simulate_batch(
+            BatchedSystem.stacked(loops), keys, run.t_final_s, run.dt_s, run.solver, save_history
+        )
+    )
+
 
 def perturbation_corners(
-    cfg: C.RunConfig, controllers: dict[str, dict], ranges: dict[str, float]
+    cfg: C.RunConfig, controllers: dict[str, dict], ranges: dict[str, CornerRange]
 ) -> list[dict]:
-    """Fly every sign combination of ``ranges`` (e.g. ``{"thrust": 0.1, "mass": 0.15}``)
-    for every controller, each controller's corners as one vmapped batch.
+    """Fly every corner of ``ranges`` (e.g. ``{"thrust": 0.1, "mass": 0.15}``, or a
+    ``(low, high)`` pair, see :func:`corner_values`) for every controller, each
+    controller's corners as one vmapped batch.
 
     Returns one row per (controller, corner) with the perturbation and the metrics.
     """
-    names = list(ranges)
-    corners = list(itertools.product((-1.0, 1.0), repeat=len(names)))
+    corners = corner_values(ranges)
     rows = []
     bar = tqdm(controllers.items(), desc=f"{cfg.run.name} corners", unit="controller")
     for label, section in bar:
         base = with_controller(cfg, section, save_history=False)
-        loops = []
-        for signs in corners:
-            d = base.to_dict()
-            d["perturbation"].update({n: s * ranges[n] for n, s in zip(names, signs, strict=True)})
-            loops.append(build_closed_loop(C.parse_config(d)))
-        keys = jax.vmap(lambda i: case_key(base.run.seed, i))(jnp.zeros(len(corners), int))
-        run = base.run
-        result = jax.block_until_ready(
-            _simulate_batch(BatchedSystem.stacked(loops), keys, run.t_final_s, run.dt_s, run.solver)
-        )
+        result = fly_perturbed(base, corners)
         metrics = to_report_units(result.metrics)
-        for i, signs in enumerate(corners):
-            row = {"controller": label}
-            row.update({n: s * ranges[n] for n, s in zip(names, signs, strict=True)})
+        for i, corner in enumerate(corners):
+            row = {"controller": label, **corner}
             row.update({k: float(v[i]) for k, v in metrics.items()})
             row["status"] = Status(int(result.status[i])).name
             rows.append(row)
     return rows
+
+
+def worst_case(rows: list[dict], key: str = "iae") -> int:
+    """Index of the worst row: a diverged case (status not ``OK``) before any case that
+    flew to the end, then the largest ``key``."""
+    if not rows:
+        raise ValueError("worst_case: no rows")
+    return max(range(len(rows)), key=lambda i: (rows[i]["status"] != "OK", rows[i][key]))
+
+
+def nominal_and_corners(
+    cfg: C.RunConfig, section: dict, ranges: dict[str, CornerRange]
+) -> tuple[dict, list[dict]]:
+    """One controller on the nominal plant and on every corner of ``ranges``, all as ONE
+    batched solve (the nominal plant is case 0 of the batch).
+
+    Returns ``(nominal_row, corner_rows)``: metrics in report units, ``status``,
+    ``fail_time_s`` (``nan`` if the case flew to the end) and, in the corner rows, the
+    corner's perturbation values.
+    """
+    corners = corner_values(ranges)
+    base = with_controller(cfg, section, save_history=False)
+    nominal = {name: 0.0 for name in corners[0]}
+    result = fly_perturbed(base, [nominal, *corners])
+    metrics = to_report_units(result.metrics)
+    rows = []
+    for i, pert in enumerate([nominal, *corners]):
+        row = dict(pert)
+        row.update({k: float(v[i]) for k, v in metrics.items()})
+        row["status"] = Status(int(result.status[i])).name
+        row["fail_time_s"] = float(result.fail_time[i])
+        rows.append(row)
+    return rows[0], rows[1:]
+
+
+class ThresholdSearch(NamedTuple):
+    """Result of :func:`find_threshold`.
+
+    Attributes:
+        threshold: the largest magnitude found tolerated below the first one that is not
+            (``nan`` if even ``low`` is not tolerated; ``high`` if all are).
+        bracket: ``(largest tolerated, smallest not tolerated)``; the true threshold of a
+            monotone predicate lies in it (``inf`` as upper end if all are tolerated).
+        magnitudes: every magnitude evaluated, in evaluation order.
+        tolerated: the predicate's answer for each.
+    """
+
+    threshold: float
+    bracket: tuple[float, float]
+    magnitudes: np.ndarray
+    tolerated: np.ndarray
+
+
+def find_threshold(
+    tolerates, low: float, high: float, points: int = 9, rounds: int = 3
+) -> ThresholdSearch:
+    """The largest magnitude in ``[low, high]`` a batched predicate tolerates.
+
+    ``tolerates(magnitudes)`` takes a ``(k,)`` array and returns ``(k,)`` booleans; it is
+    meant to fly all ``k`` cases as one vmapped batch. Round 1 evaluates ``points``
+    equally spaced magnitudes over ``[low, high]``; the bracket is then ``[last tolerated,
+    first not tolerated]`` (the first failure in increasing order ends the tolerated
+    range, so a non-monotone predicate yields a conservative answer), and every further
+    round evaluates ``points`` interior points of the bracket in one batch: after ``r``
+    rounds the bracket is ``(high - low) / ((points - 1) (points + 1)^(r - 1))`` wide:
+    bisection, ``points`` cases at a time, so each round costs one batched solve.
+
+    Raises:
+        ValueError: ``low``/``high`` not finite with ``low < high``, ``points < 2``
+            (round 1's grid needs both ends), ``rounds < 1``, or a predicate answer of
+            the wrong shape.
+    """
+    if not (np.isfinite(low) and np.isfinite(high) and low < high):
+        raise ValueError(
+            f"find_threshold: low = {low}, high = {high}: need finite bounds with low < high"
+        )
+    if int(points) != points or points < 2:
+        raise ValueError(f"find_threshold: points = {points}: need a whole number >= 2")
+    if int(rounds) != rounds or rounds < 1:
+        raise ValueError(f"find_threshold: rounds = {rounds}: need a whole number >= 1")
+
+    def ask(mags):
+        ok = np.asarray(tolerates(mags))
+        if ok.shape != mags.shape:
+            raise ValueError(
+                f"find_threshold: the predicate returned shape {ok.shape} for "
+                f"{mags.shape[0]} magnitudes; it must return one boolean per magnitude"
+            )
+        return ok.astype(bool)
+
+    all_mags, all_ok = [], []
+    mags = np.linspace(low, high, int(points))
+    lo, hi = np.nan, np.inf
+    for _ in range(int(rounds)):
+        ok = ask(mags)
+        all_mags.append(mags)
+        all_ok.append(ok)
+        failed = np.flatnonzero(~ok)
+        first_fail = mags[failed[0]] if failed.size else np.inf
+        below = mags[ok & (mags < first_fail)]
+        if below.size:
+            lo = max(lo, float(below.max())) if np.isfinite(lo) else float(below.max())
+        hi = min(hi, float(first_fail))
+        if np.isnan(lo) or not np.isfinite(hi):
+            break  # nothing tolerated at low, or everything up to high: nothing to refine
+        mags = np.linspace(lo, hi, int(points) + 2)[1:-1]
+    return ThresholdSearch(lo, (lo, hi), np.concatenate(all_mags), np.concatenate(all_ok))
 
 
 def write_table(rows: list[dict], columns: dict[str, str], md_path: Path, csv_path: Path) -> str:
