@@ -16,6 +16,8 @@ ROOT = Path(__file__).resolve().parent.parent
 NOTEBOOK = ROOT / "notebooks" / "chapter2_comparison.ipynb"
 PARAMETER_LINE = "T_FINAL = 100.0  # s; the test suite runs this notebook on a short horizon"
 SHORT_HORIZON = "T_FINAL = 12.0"
+GENERIC = ROOT / "notebooks" / "generic_mrac.ipynb"
+GENERIC_PARAMETER_LINE = "T_FINAL = 40.0  # s; the test suite runs this notebook on a short horizon"
 
 
 @pytest.fixture
@@ -40,11 +42,11 @@ def python3_kernel(tmp_path, monkeypatch):
     return "python3"
 
 
-def _short_notebook():
-    nb = nbformat.read(NOTEBOOK, as_version=4)
-    params = [c for c in nb.cells if c.cell_type == "code" and PARAMETER_LINE in c.source]
-    assert len(params) == 1, f"the parameter line {PARAMETER_LINE!r} must appear in one code cell"
-    params[0].source = params[0].source.replace(PARAMETER_LINE, SHORT_HORIZON)
+def _short_notebook(path=NOTEBOOK, line=PARAMETER_LINE, short=SHORT_HORIZON):
+    nb = nbformat.read(path, as_version=4)
+    params = [c for c in nb.cells if c.cell_type == "code" and line in c.source]
+    assert len(params) == 1, f"the parameter line {line!r} must appear in one code cell"
+    params[0].source = params[0].source.replace(line, short)
     return nb
 
 
@@ -58,8 +60,9 @@ def _output_text(cell) -> str:
     return "\n".join(parts)
 
 
-def test_notebook_is_committed_without_outputs():
-    nb = nbformat.read(NOTEBOOK, as_version=4)
+@pytest.mark.parametrize("path", [NOTEBOOK, GENERIC], ids=lambda p: p.name)
+def test_notebook_is_committed_without_outputs(path):
+    nb = nbformat.read(path, as_version=4)
     nbformat.validate(nb)
     for cell in nb.cells:
         if cell.cell_type == "code":
@@ -97,3 +100,35 @@ def test_chapter2_notebook_runs(python3_kernel):
         if "image/png" in out.get("data", {})
     ]
     assert len(figures) >= 2, "expected the plant and the time-history figures inline"
+
+
+def _execute(nb, kernel, path):
+    client = nbclient.NotebookClient(
+        nb, timeout=600, kernel_name=kernel, resources={"metadata": {"path": str(path.parent)}}
+    )
+    client.execute()
+    for cell in nb.cells:
+        for out in cell.get("outputs", []):
+            assert out.output_type != "error", "".join(out.get("traceback", []))
+
+
+def test_generic_mrac_notebook_runs_and_its_lyapunov_checks_hold(python3_kernel):
+    """A user-defined plant (4 states, 2 inputs, unknown Lambda, matched nonlinearity, bounded
+    disturbance) under StateFeedbackMRAC: V is non-increasing without the disturbance
+    (3.25-3.27), and projection keeps every gain column inside its bound (Lemma 3.2)."""
+    nb = _short_notebook(GENERIC, GENERIC_PARAMETER_LINE, "T_FINAL = 8.0")
+    _execute(nb, python3_kernel, GENERIC)
+    checks = [c for c in nb.cells if "checks" in c.metadata.get("tags", [])]
+    assert len(checks) == 1, "exactly one code cell must be tagged 'checks'"
+    text = _output_text(checks[0])
+    assert "V non-increasing = True" in text, text
+    for law in ("projection (3.38)", "dead zone + projection (3.43)"):
+        line = next(ln for ln in text.splitlines() if ln.startswith(law))
+        assert "within theta_max = True" in line, line
+    figures = [
+        out
+        for cell in nb.cells
+        for out in cell.get("outputs", [])
+        if "image/png" in out.get("data", {})
+    ]
+    assert len(figures) >= 2, "expected the time-history and the Lyapunov figures inline"
