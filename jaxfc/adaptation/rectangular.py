@@ -64,7 +64,8 @@ def rectangular_project(
         theta: the projected parameters (adapted gains).
         y: their unprojected rate (already multiplied by ``Gamma``).
         lower, upper: the box ``theta^min < theta^max``, element-wise.
-        delta: the boundary-layer width ``delta > 0`` (``2 delta < upper - lower``).
+        delta: the boundary-layer width ``delta > 0`` (``2 delta < upper - lower``), a
+            scalar or element-wise.
 
     Returns:
         The projected rate, the shape of ``theta``.
@@ -93,7 +94,13 @@ class RectangularProjectionLaw(AbstractUpdateLaw):
         law: the wrapped update law.
         lower: ``theta^min``, ``(p, m)`` (or broadcastable to the gains), SI.
         upper: ``theta^max``, same shape, ``> lower`` element-wise.
-        delta: the boundary-layer width of (4.31), ``> 0`` and ``< (upper - lower) / 2``.
+        delta: the boundary-layer width of (4.31), ``> 0`` and ``< (upper - lower) / 2``;
+            a scalar (the thesis's single ``delta``) or one per gain.
+
+    **Fixed-step integration.** The bound holds for all t of the continuous-time law. An
+    explicit step of length ``dt`` stays in the box as long as it does not jump the
+    boundary layer, ``dt |Gamma Y_ij| < delta_ij``: pick ``delta`` (per gain) and the
+    rates with the step in mind, as for any stiff term.
 
     Raises:
         ValueError: at construction (concrete values), naming the offending element, when
@@ -109,20 +116,22 @@ class RectangularProjectionLaw(AbstractUpdateLaw):
     law: AbstractUpdateLaw
     lower: Float[Array, "p m"] = eqx.field(converter=jnp.asarray)
     upper: Float[Array, "p m"] = eqx.field(converter=jnp.asarray)
-    delta: Scalar = eqx.field(converter=jnp.asarray)
+    delta: Float[Array, "*d"] = eqx.field(converter=jnp.asarray)
 
     def __check_init__(self):
         if not all(_concrete(x) for x in (self.lower, self.upper, self.delta)):
             return
-        lower, upper = np.broadcast_arrays(np.asarray(self.lower), np.asarray(self.upper))
-        delta = float(np.asarray(self.delta))
+        lower, upper, delta = np.broadcast_arrays(
+            np.asarray(self.lower), np.asarray(self.upper), np.asarray(self.delta)
+        )
         if not np.all(np.isfinite(lower)) or not np.all(np.isfinite(upper)):
             raise ValueError(
                 "RectangularProjectionLaw: lower and upper bounds must be finite "
                 f"(got lower = {lower.tolist()}, upper = {upper.tolist()})"
             )
-        if not delta > 0.0:
-            raise ValueError(f"RectangularProjectionLaw: delta = {delta}: must be > 0")
+        if not np.all(delta > 0.0):
+            d = float(delta[tuple(np.argwhere(~(delta > 0.0))[0])])
+            raise ValueError(f"RectangularProjectionLaw: delta = {d}: must be > 0")
         bad = np.argwhere(lower >= upper)
         if bad.size:
             i = tuple(int(k) for k in bad[0])
@@ -136,7 +145,7 @@ class RectangularProjectionLaw(AbstractUpdateLaw):
             raise ValueError(
                 f"RectangularProjectionLaw: box [{lower[i]:.6g}, {upper[i]:.6g}] of gain "
                 f"{list(i)} is {upper[i] - lower[i]:.6g} wide: it must be wider than "
-                f"2 delta = {2.0 * delta:.6g} so that the inner box (4.31) is not empty"
+                f"2 delta = {2.0 * delta[i]:.6g} so that the inner box (4.31) is not empty"
             )
 
     def contains(self, gains: Float[Array, "p m"]) -> Array:

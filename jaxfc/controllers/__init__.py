@@ -1,4 +1,5 @@
-"""Autopilots: gain-scheduled PD/PID and model-reference adaptive PD/PID."""
+"""Autopilots: gain-scheduled PD/PID, model-reference adaptive PD/PID and the re-entry
+vehicle's MIMO MRAC."""
 
 from .base import AbstractController as AbstractController
 from .gain_scheduled import (
@@ -10,4 +11,9 @@ from .mrac import (
     adaptive_pd as adaptive_pd,
     adaptive_pid as adaptive_pid,
     matching_gains as matching_gains,
+)
+from .rlv_mrac import (
+    RLVAdaptiveAutopilot as RLVAdaptiveAutopilot,
+    channel_design as channel_design,
+    channel_poles as channel_poles,
 )

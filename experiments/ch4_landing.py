@@ -1,0 +1,228 @@
+"""Thesis chapter 4 (section 4.4, Tables 4.1-4.2, figs. 4.3-4.24): approach and landing
+of the HL-20 under MIMO MRAC with the quadratic, rectangular-projection and barrier laws.
+
+For each update law the five Table 4.1 cases (no gusts) and the nominal vehicle with the
+alpha/beta gusts of section 4.4.3 fly as ONE batched solve on the nonlinear 6-DoF model.
+Writes ``table.md`` / ``table.csv`` (Table 4.2 beside the thesis's numbers) and the
+figures under ``experiments/results/ch4_landing/``, and prints the table.
+
+    python experiments/ch4_landing.py [--t-final 20] [--set controllers.quadratic.gamma_lateral=[1]]
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import time
+from pathlib import Path
+
+import jax
+import matplotlib
+import numpy as np
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+from jaxfc.landing import (  # noqa: E402
+    CONTROLLERS,
+    build_landing,
+    load_landing_config,
+    run_cases,
+    table_metrics,
+)
+
+ROOT = Path(__file__).resolve().parent.parent
+LABELS = {"barrier": "Barrier Lyapunov", "projection": "Projection", "quadratic": "Quadratic"}
+COLOURS = {"barrier": "tab:green", "projection": "tab:blue", "quadratic": "tab:red"}
+GUST = "nominal + gusts"
+# Thesis Table 4.2: (passed, max alpha error, steady sigma error, max beta, max elevon,
+# max rudder, remark); degrees.
+THESIS = {
+    ("nominal", "barrier"): ("Y", 6.7, 2.15, 0.36, -15.57, 1.2, "Normal"),
+    ("nominal", "projection"): ("Y", 6.87, 2.18, 0.40, -13.5, 1.2, "Normal"),
+    ("nominal", "quadratic"): ("Y", 6.94, 2.23, 0.468, -13.6, 1.2, "Normal"),
+    ("case2", "barrier"): ("Y", 7.11, 2.15, 0.36, -29.15, 1.2, "Control near saturation"),
+    ("case2", "projection"): ("Y", 7.27, 2.18, 0.4, -22.12, 1.2, "Normal"),
+    ("case2", "quadratic"): ("Y", 7.32, 2.4, 0.49, -30, 1.2, "Control saturated"),
+    ("case3", "barrier"): ("Y", 6.3, 2.15, 0.36, -7.77, 1.2, "Normal"),
+    ("case3", "projection"): ("Y", 6.4, 2.18, 0.4, -7.6, 1.2, "Normal"),
+    ("case3", "quadratic"): ("Y", 6.41, 2.4, 0.49, -7.7, 1.2, "Divergence in longitudinal"),
+    ("case4", "barrier"): ("Y", 7.3, 2.15, 0.36, -30, 0.21, "Control saturated"),
+    ("case4", "projection"): ("Y", 7.5, 2.2, 0.41, -22, 0.23, "Normal"),
+    ("case4", "quadratic"): ("Y", 7.6, 2.5, 0.5, -23, 0.25, "Normal"),
+    ("case5", "barrier"): ("Y", 7.44, 2.312, 0.414, -18.1, 2, "Normal"),
+    ("case5", "projection"): ("Y", 7.54, 2.427, 0.433, -17.8, 2, "Normal"),
+    ("case5", "quadratic"): ("N", None, None, None, None, 2, "Failure in lateral/longitudinal"),
+}
+COLUMNS = [
+    ("passed", "passed"),
+    ("max_alpha_error_deg", "max alpha error (deg)"),
+    ("steady_bank_error_deg", "steady bank error (deg)"),
+    ("max_beta_deg", "max beta (deg)"),
+    ("max_elevon_deg", "max elevon (deg)"),
+    ("max_rudder_deg", "max rudder (deg)"),
+    ("time_on_position_limit_s", "on position limit (s)"),
+    ("time_on_rate_limit_s", "on rate limit (s)"),
+    ("final_altitude_m", "altitude at end (m)"),
+]
+
+
+def fly(cfg, t_final):
+    """Every controller: the Table 4.1 cases, then the nominal vehicle with gusts."""
+    cases = [c.name for c in cfg.cases]
+    runs = {}
+    for controller in CONTROLLERS:
+        loops = [build_landing(cfg, controller, c, gusts=False) for c in cases]
+        loops.append(build_landing(cfg, controller, "nominal", gusts=True))
+        start = time.perf_counter()
+        result = run_cases(cfg, loops, t_final)
+        jax.block_until_ready(result.status)
+        wall = time.perf_counter() - start
+        print(f"{controller}: {len(loops)} cases x {t_final} s in {wall:.1f} s (with compile)")
+        runs[controller] = (result, [*cases, GUST])
+    return runs
+
+
+def _fmt(v):
+    if isinstance(v, bool):
+        return "Y" if v else "N"
+    if isinstance(v, float):
+        return "-" if not np.isfinite(v) else f"{v:.3g}"
+    return "-" if v is None else str(v)
+
+
+def write_tables(cfg, runs, out: Path):
+    remarks = {c.name: c.remark for c in cfg.cases}
+    rows = []
+    for controller in ("barrier", "projection", "quadratic"):
+        result, names = runs[controller]
+        for i, name in enumerate(names):
+            m = table_metrics(cfg, result, i)
+            rows.append({"case": name, "controller": controller, **m})
+    order = {n: k for k, n in enumerate(runs["quadratic"][1])}
+    rows.sort(key=lambda r: (order[r["case"]], r["controller"]))
+    with open(out / "table.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    head = [
+        "case",
+        "scheme",
+        *[h for _, h in COLUMNS],
+        "remark",
+        "thesis: passed / alpha err / sigma err / beta / elevon / rudder",
+        "thesis remark",
+    ]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in rows:
+        thesis = THESIS.get((r["case"], r["controller"]))
+        t_nums = " / ".join(_fmt(v) for v in thesis[:6]) if thesis else ""
+        t_rem = thesis[6] if thesis else ""
+        cells = [r["case"], LABELS[r["controller"]], *[_fmt(r[k]) for k, _ in COLUMNS]]
+        cells += [r["remark"], t_nums, t_rem]
+        lines.append("| " + " | ".join(cells) + " |")
+    cases = "\n".join(
+        f"* {name}: {remarks.get(name, 'alpha/beta gusts of section 4.4.3')}" for name in order
+    )
+    text = "\n".join(lines) + "\n\nCases:\n" + cases + "\n"
+    (out / "table.md").write_text(text)
+    return rows, text
+
+
+def _history(result, i):
+    h = {k: np.asarray(v) for k, v in result.history.items()}
+    t = h.pop("t")
+    return t, {k: v[i] for k, v in h.items()}
+
+
+def figures(runs, out: Path):
+    names = runs["quadratic"][1]
+    paths = []
+    for i, name in enumerate(names):
+        tag = name.replace(" + ", "_").replace(" ", "_")
+        data = {c: _history(runs[c][0], i) for c in CONTROLLERS}
+        # Longitudinal plane (figs. 4.3, 4.8, 4.12, 4.14, 4.17, 4.20).
+        fig, ax = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
+        t, h0 = data["quadratic"]
+        ax[0].plot(t, np.degrees(h0["alpha_command"]), "k--", label="command")
+        for c, (t, h) in data.items():
+            ax[0].plot(t, np.degrees(h["alpha"]), color=COLOURS[c], label=LABELS[c])
+            ax[1].plot(t, np.degrees(h["alpha_command"] - h["alpha"]), color=COLOURS[c])
+            ax[2].plot(t, np.degrees(h["q"]), color=COLOURS[c])
+        for a, lab in zip(
+            ax, ["alpha (deg)", "alpha error (deg)", "pitch rate (deg/s)"], strict=True
+        ):
+            a.set_ylabel(lab)
+            a.grid(alpha=0.3)
+        ax[0].legend(fontsize=8)
+        ax[0].set_title(f"Longitudinal plane, {name}")
+        ax[-1].set_xlabel("time (s)")
+        paths.append(_save(fig, out / f"{tag}_longitudinal.png"))
+        # Lateral plane and bank tracking (figs. 4.4-4.5, 4.9, 4.15, 4.18, 4.23-4.24).
+        fig, ax = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
+        ax[0].plot(t, np.degrees(h0["phi_command"]), "k--", label="command")
+        for c, (t, h) in data.items():
+            ax[0].plot(t, np.degrees(h["phi"]), color=COLOURS[c], label=LABELS[c])
+            ax[1].plot(t, np.degrees(h["phi_command"] - h["phi"]), color=COLOURS[c])
+            ax[2].plot(t, np.degrees(h["beta"]), color=COLOURS[c])
+        for a, lab in zip(
+            ax, ["bank angle (deg)", "bank error (deg)", "sideslip (deg)"], strict=True
+        ):
+            a.set_ylabel(lab)
+            a.grid(alpha=0.3)
+        ax[0].legend(fontsize=8)
+        ax[0].set_title(f"Lateral plane, {name}")
+        ax[-1].set_xlabel("time (s)")
+        paths.append(_save(fig, out / f"{tag}_lateral.png"))
+        # Control demands and surface deflections (figs. 4.6-4.7, 4.10-4.11, 4.13, ...).
+        fig, ax = plt.subplots(3, 2, figsize=(11, 8), sharex=True)
+        for c, (t, h) in data.items():
+            for k, lab in enumerate(["roll demand d_ail", "pitch demand d_e", "yaw demand d_rud"]):
+                ax[k, 0].plot(t, np.degrees(h["demand"][:, k]), color=COLOURS[c], label=LABELS[c])
+                ax[k, 0].set_ylabel(f"{lab} (deg)")
+            for k, lab in enumerate(["left elevon", "right elevon", "rudder"]):
+                ax[k, 1].plot(t, np.degrees(h["surfaces"][:, k]), color=COLOURS[c])
+                ax[k, 1].set_ylabel(f"{lab} (deg)")
+        for a in ax.ravel():
+            a.grid(alpha=0.3)
+        ax[0, 0].legend(fontsize=8)
+        ax[0, 0].set_title(f"Control demands, {name}")
+        ax[0, 1].set_title("Surface deflections (actuator outputs)")
+        ax[-1, 0].set_xlabel("time (s)")
+        ax[-1, 1].set_xlabel("time (s)")
+        paths.append(_save(fig, out / f"{tag}_controls.png"))
+        # Adapted gains.
+        fig, ax = plt.subplots(1, 3, figsize=(13, 4), sharex=True)
+        for k, c in enumerate(CONTROLLERS):
+            t, h = data[c]
+            ax[k].plot(t, h["gains_longitudinal"][:, :, 0], lw=1)
+            ax[k].plot(t, h["gains_lateral"].reshape(len(t), -1), lw=0.8, ls=":")
+            ax[k].set_title(f"{LABELS[c]}: adapted gains")
+            ax[k].set_xlabel("time (s)")
+            ax[k].grid(alpha=0.3)
+        ax[0].set_ylabel("gain (SI); solid: longitudinal, dotted: lateral")
+        paths.append(_save(fig, out / f"{tag}_gains.png"))
+    return paths
+
+
+def _save(fig, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+if __name__ == "__main__":
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--config", default=str(ROOT / "configs" / "landing" / "approach.toml"))
+    p.add_argument("--out", default=str(ROOT / "experiments" / "results" / "ch4_landing"))
+    p.add_argument("--t-final", type=float, default=None, help="shorter horizon (s)")
+    p.add_argument("--set", action="append", default=[], help="config override key=value")
+    a = p.parse_args()
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    cfg = load_landing_config(a.config, a.set)
+    runs = fly(cfg, a.t_final or cfg.scenario.t_final_s)
+    _, text = write_tables(cfg, runs, out)
+    figures(runs, out)
+    print(text)
