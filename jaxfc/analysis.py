@@ -105,18 +105,9 @@ def gain_scheduled_margins(
     return classical_margins(w, loop)
 
 
-def actuator_loop(loop, t: float, freqs: np.ndarray | None = None):
-    """Frozen-time loop transfer of a closed loop broken at the actuator command.
-
-    Linearises (``jax.jacfwd``) the continuous part of ``loop`` — plant (rigid or flexible,
-    sensors seeing the mode slopes), actuator and autopilot — at frozen time ``t`` about the
-    undisturbed state, with the sample-and-hold treated as continuous, zero command, and any
-    adapted gains frozen at their initial values (the usual frozen-time view of an adaptive
-    loop). With ``x' = A x + B delta_c`` and the autopilot's output ``delta_c' = C x``, the
-    negative-feedback loop transfer is ``L(s) = -C (sI - A)^-1 B``.
-
-    Returns ``(freqs, L(j freqs), (A, B, C))``.
-    """
+def loop_matrices(loop, t: float):
+    """``(A, B, C)`` of the frozen-time loop of :func:`actuator_loop`, as JAX arrays
+    (traceable, so a tuner can differentiate a margin through them)."""
     import jax
     import jax.numpy as jnp
     from jax.flatten_util import ravel_pytree
@@ -158,9 +149,25 @@ def actuator_loop(loop, t: float, freqs: np.ndarray | None = None):
         y = unravel(x)
         return loop.controller.command(t, y["controller"], seen(y), zero)
 
-    a = np.asarray(jax.jacfwd(field, argnums=0)(x0, zero), dtype=float)
-    b = np.asarray(jax.jacfwd(field, argnums=1)(x0, zero), dtype=float)
-    c = np.asarray(jax.jacfwd(output)(x0), dtype=float)
+    a = jax.jacfwd(field, argnums=0)(x0, zero)
+    b = jax.jacfwd(field, argnums=1)(x0, zero)
+    c = jax.jacfwd(output)(x0)
+    return a, b, c
+
+
+def actuator_loop(loop, t: float, freqs: np.ndarray | None = None):
+    """Frozen-time loop transfer of a closed loop broken at the actuator command.
+
+    Linearises (``jax.jacfwd``) the continuous part of ``loop`` — plant (rigid or flexible,
+    sensors seeing the mode slopes), actuator and autopilot — at frozen time ``t`` about the
+    undisturbed state, with the sample-and-hold treated as continuous, zero command, and any
+    adapted gains frozen at their initial values (the usual frozen-time view of an adaptive
+    loop). With ``x' = A x + B delta_c`` and the autopilot's output ``delta_c' = C x``, the
+    negative-feedback loop transfer is ``L(s) = -C (sI - A)^-1 B``.
+
+    Returns ``(freqs, L(j freqs), (A, B, C))``.
+    """
+    a, b, c = (np.asarray(m, dtype=float) for m in loop_matrices(loop, t))
     w = np.logspace(-3, 3, 20001) if freqs is None else np.asarray(freqs, dtype=float)
     eye = np.eye(a.shape[0])
     response = np.array([-c @ np.linalg.solve(1j * wk * eye - a, b) for wk in w])

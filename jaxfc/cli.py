@@ -8,6 +8,9 @@
 * ``jaxfc mc rerun STUDY_FOLDER --case N [--controller LABEL]``: re-fly one case of a
   study with full time histories and figures.
 * ``jaxfc report STUDY_FOLDER``: (re)write the study report.
+* ``jaxfc tune CONFIG [key=value ...]``: tune an autopilot's hyperparameters by gradients
+  through the closed loop -> a tuning folder with the tuned run config and its report
+  (see :mod:`jaxfc.tuning.run`).
 
 Errors in a config are reported, with the field, the value and the rule, before
 anything is compiled, and exit with status 2.
@@ -77,6 +80,21 @@ def _cmd_report(args) -> int:
     return 0
 
 
+def _cmd_tune(args) -> int:
+    from .tuning.run import run_tuning
+
+    folder = run_tuning(args.config, args.out, args.overrides, progress=not args.no_progress)
+    info = json.loads((folder / "tuning.json").read_text())
+    for split in ("train", "validation"):
+        print(
+            f"  {split:10s} objective {info['before'][split]['objective']:.6g} -> "
+            f"{info['after'][split]['objective']:.6g}"
+        )
+    print(f"  tuned      {info['tuned']}")
+    print(f"wrote {folder} (tuned config: {folder / 'tuned.toml'})")
+    return 0
+
+
 def _split_overrides(args, positional: str) -> None:
     """``jaxfc run key=value`` (no file) is the default config with overrides."""
     first = getattr(args, positional)
@@ -107,6 +125,13 @@ def main(argv: list[str] | None = None) -> int:
     p_rerun.add_argument("--controller", default=None, help="controller label (default: all)")
     p_rep = sub.add_parser("report", help="write the report of a study folder")
     p_rep.add_argument("study", help="study folder")
+    p_tune = sub.add_parser("tune", help="tune controller hyperparameters through the loop")
+    p_tune.add_argument("config", help="tuning config (TOML), e.g. configs/tuning/*.toml")
+    p_tune.add_argument("overrides", nargs="*", help="section.key=value overrides")
+    p_tune.add_argument(
+        "--out", default="tuning", help="folder for tuning folders (default: tuning)"
+    )
+    p_tune.add_argument("--no-progress", action="store_true", help="no progress bar")
     try:
         if argv[:2] == ["mc", "rerun"]:
             return _cmd_rerun(p_rerun.parse_args(argv[2:]))
@@ -115,7 +140,8 @@ def main(argv: list[str] | None = None) -> int:
             _split_overrides(args, "config")
         if args.command == "mc":
             _split_overrides(args, "study")
-        return {"run": _cmd_run, "mc": _cmd_mc, "report": _cmd_report}[args.command](args)
+        commands = {"run": _cmd_run, "mc": _cmd_mc, "report": _cmd_report, "tune": _cmd_tune}
+        return commands[args.command](args)
     except (ConfigError, FileNotFoundError) as err:
         print(f"jaxfc: error: {err}", file=sys.stderr)
         return 2

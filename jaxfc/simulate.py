@@ -49,12 +49,15 @@ class SimulationResult(eqx.Module):
         status: int32 :class:`~jaxfc.metrics.Status` code.
         fail_time: time (s) of the first failure, ``nan`` if none.
         history: name -> per-frame samples (``"t"`` included), or ``None``.
+        final_state: the system's state at ``t_final`` (frozen at a failure), for parts
+            that accumulate their own integrals (e.g. the tuning surrogates).
     """
 
     metrics: dict[str, Array]
     status: Array
     fail_time: Array
     history: dict[str, Array] | None
+    final_state: Any = None
 
 
 def frame_counts(t_final: float, dt: float, sample_period: float) -> tuple[int, int]:
@@ -81,6 +84,7 @@ def simulate(
     dt: float,
     solver: str = "heun",
     save_history: bool = False,
+    checkpoint_frames: bool = False,
 ) -> SimulationResult:
     """Simulate one case of ``system`` (e.g. a :class:`~jaxfc.closed_loop.PitchClosedLoop`).
 
@@ -93,6 +97,9 @@ def simulate(
         dt: integration step (s), dividing the sample period.
         solver: a key of :data:`SOLVERS`.
         save_history: also return per-frame time histories.
+        checkpoint_frames: rematerialise each frame in reverse mode (``jax.checkpoint``),
+            so ``jax.grad`` stores only the per-frame carry, not every step's residuals:
+            memory bounded for long flights at the price of one more forward pass.
 
     Jit it with the static arguments marked, or call :func:`make_simulator`.
     """
@@ -146,6 +153,8 @@ def simulate(
             out["t"] = t0 * jnp.ones(())
         return (y_next, peaks, status, fail_time), out
 
+    if checkpoint_frames:
+        one_frame = jax.checkpoint(one_frame)
     y0 = system.init()
     batch = system.batch_shape if isinstance(system, BatchedSystem) else ()
     carry0 = (
@@ -160,7 +169,7 @@ def simulate(
     metrics.update({name: peaks[..., i] for i, name in enumerate(PEAK_METRICS)})
     if history is not None and batch:
         history = {k: jnp.moveaxis(v, 0, 1) if v.ndim > 1 else v for k, v in history.items()}
-    return SimulationResult(metrics, status, fail_time, history)
+    return SimulationResult(metrics, status, fail_time, history, y_final)
 
 
 def _lead(mask, leaf):

@@ -1,0 +1,36 @@
+"""Gradient-based tuning of autopilot hyperparameters through the closed loop.
+
+* :mod:`~jaxfc.tuning.parameters` - what can be tuned (:data:`TUNABLES`) and the
+  positivity/bounds reparameterisation (:class:`ParameterSpace`).
+* :mod:`~jaxfc.tuning.objective` - objective terms from the simulator's metrics, smooth
+  surrogates of the saturation metrics, robust aggregation (mean, worst-k, CVaR) and
+  frozen-time margin penalties.
+* :mod:`~jaxfc.tuning.problem` - a closed loop, tunables, objective and dispersed case
+  batches, with one compiled ``value_and_grad`` and one compiled forward evaluation.
+* :mod:`~jaxfc.tuning.optimise` - the optax loop with a NaN/inf guard and early
+  stopping, and the derivative-free baselines (Nelder-Mead, random search).
+* :mod:`~jaxfc.tuning.run` - ``jaxfc tune``: a tuning config to a tuning folder (tuned
+  run config, report, figures).
+
+``jax.grad`` goes through the whole nonlinear, time-varying, saturating loop: the frame
+scan and each frame's diffrax solve (diffrax's checkpointed adjoint).
+"""
+
+from .objective import TERMS as TERMS
+from .objective import MarginRequirement as MarginRequirement
+from .objective import Objective as Objective
+from .objective import SurrogateLoop as SurrogateLoop
+from .objective import aggregate as aggregate
+from .optimise import finite_difference as finite_difference
+from .optimise import nelder_mead as nelder_mead
+from .optimise import optimise as optimise
+from .optimise import random_search as random_search
+from .parameters import TUNABLES as TUNABLES
+from .parameters import Bounds as Bounds
+from .parameters import ParameterSpace as ParameterSpace
+from .parameters import Tunable as Tunable
+from .parameters import get_parameters as get_parameters
+from .parameters import set_parameters as set_parameters
+from .problem import CaseBatch as CaseBatch
+from .problem import TuningProblem as TuningProblem
+from .problem import dispersed_cases as dispersed_cases
