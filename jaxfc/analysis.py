@@ -119,6 +119,9 @@ def loop_matrices(loop, t: float):
     gains = ctrl0["gains"] if frozen else None
     free = {k: v for k, v in ctrl0.items() if k != "gains"} if frozen else ctrl0
     parts = {"plant": y0["plant"], "actuator": y0["actuator"], "controller": free}
+    filt = loop.sensor_filter
+    if filt is not None:  # a sensor filter is part of the autopilot
+        parts["filter"] = y0["filter"]
     x0, unravel_parts = ravel_pytree(parts)
 
     def unravel(x):
@@ -126,16 +129,20 @@ def loop_matrices(loop, t: float):
         if frozen:
             y = {**y, "controller": {**y["controller"], "gains": gains}}
         return y
+
     t = jnp.asarray(t, dtype=x0.dtype)
     zero = jnp.zeros((), x0.dtype)
 
-    def seen(y):
+    def sensed(y):
         return jnp.stack(loop.plant.sensed(t, y["plant"]))
+
+    def seen(y):
+        return sensed(y) if filt is None else filt.output(t, y["filter"], sensed(y))
 
     def field(x, command):
         y = unravel(x)
         delta = loop.actuator.deflection(y["actuator"])
-        ctrl = loop.controller.derivative(t, y["controller"], seen(y), zero)
+        ctrl = loop.controller.derivative(t, y["controller"], seen(y), zero, delta)
         if frozen:
             ctrl = {k: v for k, v in ctrl.items() if k != "gains"}
         dy = {
@@ -143,6 +150,8 @@ def loop_matrices(loop, t: float):
             "actuator": loop.actuator.derivative(y["actuator"], command),
             "controller": ctrl,
         }
+        if filt is not None:
+            dy["filter"] = filt.derivative(t, y["filter"], sensed(y))
         return ravel_pytree(dy)[0]
 
     def output(x):
@@ -159,7 +168,8 @@ def actuator_loop(loop, t: float, freqs: np.ndarray | None = None):
     """Frozen-time loop transfer of a closed loop broken at the actuator command.
 
     Linearises (``jax.jacfwd``) the continuous part of ``loop`` — plant (rigid or flexible,
-    sensors seeing the mode slopes), actuator and autopilot — at frozen time ``t`` about the
+    sensors seeing the mode slopes), actuator, sensor filter (if any) and autopilot — at
+    frozen time ``t`` about the
     undisturbed state, with the sample-and-hold treated as continuous, zero command, and any
     adapted gains frozen at their initial values (the usual frozen-time view of an adaptive
     loop). With ``x' = A x + B delta_c`` and the autopilot's output ``delta_c' = C x``, the
@@ -178,3 +188,29 @@ def loop_margins(loop, t: float, freqs: np.ndarray | None = None) -> Margins:
     """Classical margins of :func:`actuator_loop` at frozen time ``t``."""
     w, response, _ = actuator_loop(loop, t, freqs)
     return classical_margins(w, response)
+
+
+def perturbed_loop_matrices(loop, vehicles: list, times) -> list:
+    """``[(A, B, C)]`` (NumPy, leading case axis) of ``loop`` flown by each of
+    ``vehicles`` (e.g. perturbation corners of the nominal vehicle, autopilot unchanged),
+    one entry per frozen time in ``times``: one vmapped ``jacfwd`` per time, compiled once.
+    """
+    import equinox as eqx
+    import jax
+
+    from .simulate import BatchedSystem
+
+    loops = [eqx.tree_at(lambda lp: lp.plant.vehicle, loop, v) for v in vehicles]
+    batch = BatchedSystem.stacked(loops)
+
+    @jax.jit
+    def linearise(params, t):
+        return jax.vmap(lambda p: loop_matrices(batch.apply(batch.base, p), t))(params)
+
+    return [tuple(np.asarray(m, dtype=float) for m in linearise(batch.params, t)) for t in times]
+
+
+def closed_loop_poles(a, b, c) -> np.ndarray:
+    """Eigenvalues of ``A + B C``, the loop of :func:`loop_matrices` closed (leading batch
+    axes allowed)."""
+    return np.linalg.eigvals(a + b[..., :, None] * c[..., None, :])

@@ -8,18 +8,27 @@ from __future__ import annotations
 import functools
 from pathlib import Path
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from . import config as C
 from .actuators import SecondOrderActuator
-from .adaptation import BarrierLaw, DeadZone, ProjectionLaw, QuadraticLaw
+from .adaptation import (
+    BarrierLaw,
+    DeadZone,
+    PositiveMuModification,
+    ProjectedActuatorModel,
+    ProjectionLaw,
+    QuadraticLaw,
+)
 from .closed_loop import PitchClosedLoop, PlantDynamics, PlantSensing
 from .commands import RampCommand, TabulatedCommand
 from .controllers import adaptive_pd, adaptive_pid, design_gain_schedule
 from .disturbances import NoWind, SyntheticWind
 from .estimators import ExtendedKalmanFilter
+from .filters import slope_blending_filter
 from .plants import FlexiblePitchPlant, RigidPitchPlant, SimplifiedPitchPlant
 from .reference import IntegralReference, SecondOrderReference
 from .schedule import Schedule
@@ -85,6 +94,17 @@ def build_controller(section, nominal: LaunchVehicle, t_final: float):
     return _checked(adaptive_pid(nominal, ref, law, q, section.design_time_s), section)
 
 
+def _with_saturation_avoidance(controller, cfg, actuator, nominal):
+    section = cfg.controller
+    if not isinstance(section, C.AdaptiveSection) or section.saturation_avoidance is None:
+        return controller
+    mu_c = nominal.coefficients(section.design_time_s).mu_c
+    mod = build_saturation_avoidance(section, actuator, mu_c)
+    return eqx.tree_at(
+        lambda c: c.saturation_avoidance, controller, mod, is_leaf=lambda x: x is None
+    )
+
+
 def build_law(section, reference):
     """The update law a controller section names (recipes of :mod:`jaxfc.adaptation`)."""
     base = QuadraticLaw(_f(section.gamma))
@@ -105,6 +125,27 @@ def build_law(section, reference):
             law, _f(np.radians(section.dead_zone_radius_deg)), _f(section.dead_zone_delta)
         )
     return law
+
+
+def build_saturation_avoidance(section, actuator: SecondOrderActuator, mu_c):
+    """The positive mu-modification of an adaptive section (``None`` without one), its
+    actuator model the physical actuator's dynamics inside the safe limits."""
+    sa = section.saturation_avoidance
+    if sa is None:
+        return None
+    w = actuator.natural_frequency if sa.model_frequency_rad_s is None else sa.model_frequency_rad_s
+    model = ProjectedActuatorModel(
+        _f(w)[None],
+        actuator.damping[None],
+        _f([np.radians(sa.position_limit_deg)]),
+        _f([np.radians(sa.rate_limit_deg_s)]),
+        actuator.acceleration_limit[None],
+        _f(sa.epsilon),
+        _f(sa.projection_weight),
+    )
+    return PositiveMuModification(
+        model, _f(sa.mu), QuadraticLaw(_f([sa.gamma_u])), jnp.reshape(mu_c, (1, 1))
+    )
 
 
 def _checked(controller, section):
@@ -201,12 +242,28 @@ def build_closed_loop(cfg: C.RunConfig) -> PitchClosedLoop:
         plant=plant_cls(perturbed),
         actuator=actuator,
         sensors=sensors,
-        controller=build_controller(cfg.controller, nominal, cfg.run.t_final_s),
+        controller=_with_saturation_avoidance(
+            build_controller(cfg.controller, nominal, cfg.run.t_final_s), cfg, actuator, nominal
+        ),
         command=build_command(cfg.command),
         wind=build_wind(cfg.wind, nominal),
         max_attitude_error=_f(np.radians(cfg.limits.max_attitude_error_deg)),
         max_alpha=_f(np.radians(cfg.limits.max_alpha_deg)),
+        sensor_filter=build_filter(cfg, nominal),
     )
+
+
+def build_filter(cfg: C.RunConfig, nominal: LaunchVehicle):
+    """The sensor filter of the config (``None`` for none), designed on the nominal vehicle
+    at whole seconds over the flight."""
+    f = cfg.filter
+    if f.kind == "none":
+        return None
+    times = np.arange(0.0, np.ceil(cfg.run.t_final_s) + 1.0, 1.0)
+    try:
+        return slope_blending_filter(nominal, times, f.rate_lag_s, f.crossover_rad_s)
+    except ValueError as err:
+        raise C.ConfigError(f"filter.kind = 'slope_blending': {err}") from None
 
 
 def build_estimator(cfg: C.RunConfig, nominal_plant, sensors: PitchSensors):

@@ -8,9 +8,14 @@ Signal flow (thesis fig. 2.6)::
 
     wind V_w --> alpha_w = -V_w / V --> plant
 
-State ``y = {"plant", "actuator", "controller", "metrics"}``. The measurement is held
-over one autopilot frame and passed to the vector field as ``args``; everything else is
-continuous. ``metrics`` holds the integral metrics of :mod:`jaxfc.metrics`.
+State ``y = {"plant", "actuator", "controller", "metrics"}`` (and ``"estimator"``,
+``"filter"`` when the loop has them). The measurement is held over one autopilot frame
+and passed to the vector field as ``args``; everything else is continuous. ``metrics``
+holds the integral metrics of :mod:`jaxfc.metrics`.
+
+What the autopilot sees is the held measurement, or an estimator's estimate of it, or
+the output of a sensor filter fed with it (:mod:`jaxfc.filters`, e.g. the slope blending
+that removes the sensed bending mode).
 """
 
 from __future__ import annotations
@@ -24,6 +29,7 @@ from .commands import AbstractCommand
 from .controllers import AbstractController
 from .disturbances import AbstractWind
 from .estimators import AbstractEstimator
+from .filters import AbstractSensorFilter
 from .metrics import LIMIT_TOLERANCE, Status
 from .plants import AbstractPitchPlant
 from .sensors import PitchSensors
@@ -46,6 +52,8 @@ class PitchClosedLoop(eqx.Module):
             sample (:meth:`at_sample`), propagated with the plant between samples, and the
             autopilot sees its estimate of ``(theta, theta_dot)``.
         estimator_covariance: the estimator's initial covariance.
+        sensor_filter: ``None`` or a linear filter from the held measurement to the
+            autopilot (:mod:`jaxfc.filters`); not combined with an estimator.
     """
 
     plant: AbstractPitchPlant
@@ -58,6 +66,14 @@ class PitchClosedLoop(eqx.Module):
     max_alpha: Scalar
     estimator: AbstractEstimator | None = None
     estimator_covariance: Float[Array, "n n"] | None = None
+    sensor_filter: AbstractSensorFilter | None = None
+
+    def __check_init__(self):
+        if self.estimator is not None and self.sensor_filter is not None:
+            raise ValueError(
+                "PitchClosedLoop: an estimator and a sensor filter both between the sensors "
+                "and the autopilot; use one of them"
+            )
 
     @property
     def sample_period(self) -> float:
@@ -72,6 +88,8 @@ class PitchClosedLoop(eqx.Module):
         }
         if self.estimator is not None:
             y["estimator"] = self.estimator.init(self.plant.init(), self.estimator_covariance)
+        if self.sensor_filter is not None:
+            y["filter"] = self.sensor_filter.init()
         return y
 
     def at_sample(self, t: Scalar, y, meas: Float[Array, " 2"]):
@@ -80,8 +98,13 @@ class PitchClosedLoop(eqx.Module):
             return y
         return {**y, "estimator": self.estimator.update(y["estimator"], t, meas)}
 
-    def autopilot_input(self, y, meas: Float[Array, " 2"]) -> Float[Array, " 2"]:
-        """What the autopilot sees: the held measurement, or the estimate of (theta, rate)."""
+    def autopilot_input(self, y, meas: Float[Array, " 2"], t: Scalar | None = None):
+        """What the autopilot sees, ``(2,)``: the held measurement, the estimate of
+        (theta, rate), or the sensor filter's output at time ``t`` (needed then)."""
+        if self.sensor_filter is not None:
+            if t is None:
+                raise TypeError("autopilot_input: a loop with a sensor filter needs t")
+            return self.sensor_filter.output(t, y["filter"], meas)
         if self.estimator is None:
             return meas
         return self.estimator.estimate(y["estimator"])[:2]
@@ -102,7 +125,9 @@ class PitchClosedLoop(eqx.Module):
         if self.estimator is not None:
             # The filter knows the applied deflection (gimbal position feedback).
             dy["estimator"] = self.estimator.derivative(t, y["estimator"], delta)
-        meas = self.autopilot_input(y, meas)
+        if self.sensor_filter is not None:
+            dy["filter"] = self.sensor_filter.derivative(t, y["filter"], meas)
+        meas = self.autopilot_input(y, meas, t)
         delta_c = self.controller.command(t, y["controller"], meas, u_c)
         x_dot = self.plant.derivative(t, y["plant"], delta, self.alpha_wind(t))
         act_dot = self.actuator.derivative(y["actuator"], delta_c)
@@ -122,7 +147,7 @@ class PitchClosedLoop(eqx.Module):
             **dy,
             "plant": x_dot,
             "actuator": act_dot,
-            "controller": self.controller.derivative(t, y["controller"], meas, u_c),
+            "controller": self.controller.derivative(t, y["controller"], meas, u_c, delta),
             "metrics": metrics_dot,
         }
 
@@ -151,7 +176,7 @@ class PitchClosedLoop(eqx.Module):
     def record(self, t: Scalar, y, meas: Float[Array, " 2"]) -> dict[str, Array]:
         """Signals for time histories (SI units)."""
         u_c = self.command(t)
-        seen = self.autopilot_input(y, meas)
+        seen = self.autopilot_input(y, meas, t)
         out = {
             "command": u_c,
             "theta": y["plant"][0],

@@ -190,6 +190,28 @@ class GainScheduledSection(_PoleSection):
     design_interval_s: PositiveFloat = 1.0
 
 
+class SaturationAvoidanceSection(_Strict):
+    """Positive mu-modification (eq. 3.59-3.73): the adaptive command is blended with the
+    output of the controller's own actuator model kept inside the *safe* limits by
+    projection, and the reference model told the deficiency of the applied deflection.
+
+    ``position_limit_deg`` and ``rate_limit_deg_s`` are the safe limits (inside the
+    actuator's physical ones); ``mu`` >= 0 weighs the safe command (3.67); ``gamma_u`` is
+    the adaptation rate of the deficiency gain (3.73); ``epsilon`` the projection's
+    annulus (3.63); ``projection_weight`` its normalised weight (position, rate).
+    """
+
+    position_limit_deg: PositiveFloat
+    rate_limit_deg_s: PositiveFloat
+    mu: NonNegFloat = 10.0
+    gamma_u: PositiveFloat = 1.0
+    epsilon: PositiveFloat = 0.5
+    projection_weight: list[PositiveFloat] = [0.01, 1.0]
+    # The model's bandwidth (default: the actuator's). The blend puts the model's lag in
+    # series with the actuator's; a faster model costs less phase margin.
+    model_frequency_rad_s: PositiveFloat | None = None
+
+
 class AdaptiveSection(_PoleSection):
     kind: Literal["adaptive_pd", "adaptive_pid"]
     gamma: list[FiniteFloat] = [1.0e4, 1.0e4, 1.0e4]
@@ -206,6 +228,7 @@ class AdaptiveSection(_PoleSection):
     barrier_f_max: PositiveFloat | None = None  # BLF constraint-set size f_max
     barrier_error_weight: list[PositiveFloat] | None = None  # diag of Q_M: A_m^T M + M A_m = -Q_M
     design_time_s: NonNegFloat = 0.0
+    saturation_avoidance: SaturationAvoidanceSection | None = None
 
 
 ControllerSection = Annotated[GainScheduledSection | AdaptiveSection, Field(discriminator="kind")]
@@ -227,6 +250,21 @@ class EstimatorSection(_Strict):
     attitude_noise_floor_deg: PositiveFloat = 0.01  # keeps R invertible without attitude noise
 
 
+class FilterSection(_Strict):
+    """A sensor filter between the sensors and the autopilot (:mod:`jaxfc.filters`).
+
+    ``kind = "none"``: the autopilot sees the held measurement. ``"slope_blending"``
+    (flexible plant only): attitude and rate blended with the nominal vehicle's sensor
+    mode slopes so that the sensed first bending mode cancels (``rate_lag_s``: the lag
+    ``tau`` of the blended rate; ``crossover_rad_s``: below it the blended attitude is
+    the attitude sensor's, above it the integrated gyro's).
+    """
+
+    kind: Literal["none", "slope_blending"] = "none"
+    rate_lag_s: PositiveFloat = 0.02
+    crossover_rad_s: PositiveFloat = 0.05
+
+
 class LimitsSection(_Strict):
     max_attitude_error_deg: PositiveFloat = 30.0
     max_alpha_deg: PositiveFloat = 30.0
@@ -246,6 +284,7 @@ class RunConfig(_Strict):
     wind: WindSection = NoWindSection(kind="none")
     controller: ControllerSection = AdaptiveSection(kind="adaptive_pid")
     estimator: EstimatorSection = EstimatorSection()
+    filter: FilterSection = FilterSection()
     limits: LimitsSection = LimitsSection()
 
     def to_dict(self) -> dict[str, Any]:
@@ -324,6 +363,8 @@ def _check_rules(cfg: RunConfig, source: str) -> None:
                     f"{source}: controller.q_weight = {c.q_weight}: must be {size} positive "
                     "numbers (the diagonal of Q)"
                 )
+        if c.saturation_avoidance is not None:
+            _check_saturation_avoidance(c.saturation_avoidance, cfg, source)
     est = cfg.estimator
     if est.kind == "ekf":
         size = {"simplified": 2, "rigid": 3, "flexible": 6}[cfg.vehicle.plant]
@@ -334,6 +375,24 @@ def _check_rules(cfg: RunConfig, source: str) -> None:
                     f"{source}: estimator.{key} = {value}: the EKF on the {cfg.vehicle.plant} "
                     f"plant needs {size} entries, one per state"
                 )
+    filt = cfg.filter
+    if filt.kind == "slope_blending":
+        if cfg.vehicle.plant != "flexible":
+            raise ConfigError(
+                f"{source}: filter.kind = 'slope_blending' blends the sensed bending mode "
+                f"away; vehicle.plant = {cfg.vehicle.plant!r} has none (use 'flexible')"
+            )
+        if est.kind != "none":
+            raise ConfigError(
+                f"{source}: filter.kind = 'slope_blending' with estimator.kind = "
+                f"{est.kind!r}: the autopilot sees one of them; set the other to 'none'"
+            )
+        if filt.rate_lag_s < 10.0 * cfg.run.dt_s:
+            raise ConfigError(
+                f"{source}: filter.rate_lag_s = {filt.rate_lag_s}: must be at least 10 "
+                f"integration steps (10 run.dt_s = {10.0 * cfg.run.dt_s:.3g} s) for the "
+                "fixed-step solve to resolve it"
+            )
     if isinstance(cfg.command, GuidanceCommandSection):
         _check_increasing(source, "command.time_s", cfg.command.time_s, cfg.command.attitude_deg)
     run, act, sens = cfg.run, cfg.actuator, cfg.sensors
@@ -367,6 +426,51 @@ def _check_increasing(source, name, knots, values):
         check_table(name, knots, values)
     except ValueError as err:
         raise ConfigError(f"{source}: {err}") from None
+
+
+def _check_saturation_avoidance(sa: SaturationAvoidanceSection, cfg: RunConfig, source: str):
+    """Safe limits inside the physical ones; an annulus wide enough for the fixed step."""
+    act, key = cfg.actuator, "controller.saturation_avoidance"
+    for name, physical in (
+        ("position_limit_deg", act.position_limit_deg),
+        ("rate_limit_deg_s", act.rate_limit_deg_s),
+    ):
+        value = getattr(sa, name)
+        if value > physical:
+            raise ConfigError(
+                f"{source}: {key}.{name} = {value}: the safe limit must not exceed the "
+                f"actuator's physical limit actuator.{name} = {physical}"
+            )
+    w_model = sa.model_frequency_rad_s
+    if w_model is not None and w_model * cfg.run.dt_s > MAX_ACTUATOR_OMEGA_DT:
+        raise ConfigError(
+            f"{source}: {key}.model_frequency_rad_s = {w_model}: too fast for run.dt_s = "
+            f"{cfg.run.dt_s} (omega dt = {w_model * cfg.run.dt_s:.3g}; the rule is omega dt "
+            f"<= {MAX_ACTUATOR_OMEGA_DT})"
+        )
+    if len(sa.projection_weight) != 2:
+        raise ConfigError(
+            f"{source}: {key}.projection_weight = {sa.projection_weight}: needs 2 positive "
+            "numbers (position, rate)"
+        )
+    # The projected model's field is as stiff as 2 (1 + eps) A / (eps rate_max) across the
+    # annulus (jaxfc.adaptation.ProjectedActuatorModel); explicit steps need it * dt <= 1.
+    stiffness = (
+        2.0
+        * (1.0 + sa.epsilon)
+        * act.acceleration_limit_deg_s2
+        / (sa.epsilon * sa.rate_limit_deg_s)
+    )
+    if stiffness * cfg.run.dt_s > 1.0:
+        eps_min = 1.0 / (
+            sa.rate_limit_deg_s / (2.0 * act.acceleration_limit_deg_s2 * cfg.run.dt_s) - 1.0
+        )
+        hint = f"epsilon >= {eps_min:.3g}" if eps_min > 0 else "a smaller run.dt_s"
+        raise ConfigError(
+            f"{source}: {key}.epsilon = {sa.epsilon}: the projected actuator model is too "
+            f"stiff for run.dt_s = {cfg.run.dt_s} (2 (1 + eps) A / (eps rate_max) dt = "
+            f"{stiffness * cfg.run.dt_s:.3g}; the rule is <= 1): use {hint}"
+        )
 
 
 def _check_poles(c: GainScheduledSection | AdaptiveSection, source: str) -> None:

@@ -56,7 +56,12 @@ def _loop(plant, kind, extra=()):
     from jaxfc.config import load_config
 
     root = __import__("pathlib").Path(__file__).resolve().parent.parent
-    over = [f"vehicle.plant={plant}", f"controller.kind={kind}", "controller.integral_pole_rad_s=3.5", *extra]
+    over = [
+        f"vehicle.plant={plant}",
+        f"controller.kind={kind}",
+        "controller.integral_pole_rad_s=3.5",
+        *extra,
+    ]
     return build_closed_loop(load_config(root / "configs" / "runs" / "ch2_guidance.toml", over))
 
 
@@ -72,15 +77,25 @@ def test_jacfwd_loop_margins_equal_the_analytic_rigid_loop():
         assert ours.phase_margin_deg == pytest.approx(ref.phase_margin_deg, abs=1e-3)
 
 
-@pytest.mark.parametrize("plant", ["simplified", "flexible"])
-def test_flexible_loop_margins_are_where_the_linear_closed_loop_loses_stability(plant):
+@pytest.mark.parametrize(
+    "plant, extra",
+    [("simplified", []), ("flexible", []), ("flexible", ["filter.kind=slope_blending"])],
+    ids=["simplified", "flexible", "flexible-blended"],
+)
+def test_flexible_loop_margins_are_where_the_linear_closed_loop_loses_stability(plant, extra):
     """Independent check by eigenvalues: scaling the loop by the gain margins puts a
-    closed-loop pole of A + g B C on the imaginary axis, and just beyond them it is unstable."""
+    closed-loop pole of A + g B C on the imaginary axis, and just beyond them it is unstable
+    (with the slope-blending filter's states part of A)."""
     from jaxfc.analysis import actuator_loop, classical_margins
 
-    loop = _loop(plant, "adaptive_pid", ["controller.zero_lag_reference=true", "controller.gamma=[1e4,1e4,1e4,1e4]"])
+    loop = _loop(
+        plant,
+        "adaptive_pid",
+        ["controller.zero_lag_reference=true", "controller.gamma=[1e4,1e4,1e4,1e4]", *extra],
+    )
     w, resp, (a, b, c) = actuator_loop(loop, 50.0)
     m = classical_margins(w, resp)
+
     # Adapted gains are frozen; the reference model is uncontrollable from the loop and stable.
     def max_real(g):
         return np.max(np.real(np.linalg.eigvals(a + g * np.outer(b, c))))

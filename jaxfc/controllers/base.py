@@ -23,9 +23,15 @@ class AbstractController(eqx.Module):
 
     @abc.abstractmethod
     def derivative(
-        self, t: Scalar, state: PyTree[Array], meas: Float[Array, " 2"], u_c: Scalar
+        self,
+        t: Scalar,
+        state: PyTree[Array],
+        meas: Float[Array, " 2"],
+        u_c: Scalar,
+        delta: Scalar | None = None,
     ) -> PyTree[Array]:
-        """Time derivative of the controller state."""
+        """Time derivative of the controller state. ``delta`` is the applied engine
+        deflection (rad, gimbal position feedback), for autopilots that use it."""
 
     @abc.abstractmethod
     def command(

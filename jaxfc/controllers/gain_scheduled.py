@@ -52,7 +52,7 @@ class GainScheduledPID(AbstractController):
     def init(self) -> Float[Array, " 1"]:
         return jnp.zeros(1)
 
-    def derivative(self, t, state, meas, u_c):
+    def derivative(self, t, state, meas, u_c, delta=None):
         return jnp.reshape(u_c - meas[0], (1,))
 
     def command(self, t, state, meas, u_c) -> Scalar:

@@ -62,7 +62,7 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float, PyTree
 
-from ..adaptation import AbstractUpdateLaw, AdaptationContext
+from ..adaptation import AbstractUpdateLaw, AdaptationContext, PositiveMuModification
 from ..linalg import solve_lyapunov
 from ..reference import AbstractReferenceModel, IntegralReference, SecondOrderReference
 from ..vehicles import LaunchVehicle
@@ -176,7 +176,19 @@ class StateFeedbackMRAC(eqx.Module):
 class MRAC(AbstractController):
     """Model-reference adaptive pitch autopilot (PD or PID) on :class:`StateFeedbackMRAC`.
 
-    State: ``{"reference": x_m, "gains": Theta (p, 1), "integral": x_I (1,)}``.
+    State: ``{"reference": x_m, "gains": Theta (p, 1), "integral": x_I (1,)}``, and with
+    saturation avoidance ``"saturation": {"actuator": x_act (1, 2), "deficiency_gain":
+    K_u (1, 1)}``.
+
+    **Saturation avoidance** (positive mu-modification, eq. 3.59-3.73,
+    :mod:`jaxfc.adaptation.mu_modification`). The adaptive law's linear command
+    ``u_lin = Theta^T Phi`` drives the controller's own projection-limited actuator model,
+    whose output ``delta_lin`` never leaves the safe limits; the real actuator is sent
+    ``delta_c = (u_lin + mu delta_lin) / (1 + mu)`` (3.67); the reference model is told
+    what the actuator did not deliver, ``x_m' += B K_u Delta u`` with ``Delta u = delta -
+    u_lin`` and ``delta`` the applied (measured) deflection (3.69); and ``K_u`` adapts by
+    (3.73). ``K_u(0)`` is the nominal control effectiveness ``mu_c`` at the design time,
+    since ``B = [0, 1(, 0)]`` carries none.
 
     Attributes:
         reference: the reference model (2 states for PD, 3 for PID).
@@ -184,6 +196,8 @@ class MRAC(AbstractController):
         q_weight: ``Q`` of the Lyapunov equation (n x n, symmetric positive definite).
         initial_gains: ``Theta(t0)``, shape ``(p, 1)``.
         integral_action: static; ``True`` for the adaptive PID.
+        saturation_avoidance: ``None`` or the
+            :class:`~jaxfc.adaptation.PositiveMuModification` (one channel).
     """
 
     reference: AbstractReferenceModel
@@ -191,6 +205,7 @@ class MRAC(AbstractController):
     q_weight: Float[Array, "n n"]
     initial_gains: Float[Array, "p 1"]
     integral_action: bool = eqx.field(static=True)
+    saturation_avoidance: PositiveMuModification | None = None
 
     def core(self) -> StateFeedbackMRAC:
         """The generic MRAC on the (integral-augmented) measurement."""
@@ -208,11 +223,14 @@ class MRAC(AbstractController):
         )
 
     def init(self):
-        return {
+        state = {
             "reference": self.reference.init(),
             "gains": self.initial_gains,
             "integral": jnp.zeros(1),
         }
+        if self.saturation_avoidance is not None:
+            state["saturation"] = self.saturation_avoidance.init()
+        return state
 
     def _augmented(self, state, meas):
         if self.integral_action:
@@ -233,17 +251,41 @@ class MRAC(AbstractController):
     def tracking_error(self, state, meas) -> Float[Array, " n"]:
         return self.core().tracking_error(state, self._augmented(state, meas))
 
-    def derivative(self, t, state, meas, u_c):
-        core_dot = self.core().derivative(t, state, self._augmented(state, meas), u_c)
-        return {**core_dot, "integral": jnp.reshape(meas[0] - u_c, (1,))}
+    def derivative(self, t, state, meas, u_c, delta=None):
+        core, x = self.core(), self._augmented(state, meas)
+        out = {**core.derivative(t, state, x, u_c), "integral": jnp.reshape(meas[0] - u_c, (1,))}
+        mod = self.saturation_avoidance
+        if mod is None:
+            return out
+        if delta is None:
+            raise TypeError("MRAC with saturation avoidance: derivative needs the deflection")
+        u_lin, applied = core.command(t, state, x, u_c), jnp.reshape(delta, (1,))
+        sat = state["saturation"]
+        correction = mod.reference_correction(sat, core.input_matrix, applied, u_lin)
+        out["reference"] = out["reference"] + correction
+        out["saturation"] = mod.derivative(sat, u_lin, applied, core.context(t, state, x, u_c))
+        return out
+
+    def linear_command(self, t, state, meas, u_c) -> Scalar:
+        """``u_lin = Theta^T Phi`` (rad), the adaptive law's own command."""
+        return self.core().command(t, state, self._augmented(state, meas), u_c)[0]
 
     def command(self, t, state, meas, u_c) -> Scalar:
-        return self.core().command(t, state, self._augmented(state, meas), u_c)[0]
+        u_lin = self.linear_command(t, state, meas, u_c)
+        if self.saturation_avoidance is None:
+            return u_lin
+        return self.saturation_avoidance.command(state["saturation"], u_lin[None])[0]
 
     def signals(self, t, state, meas, u_c):
         out = {"theta_ref": state["reference"][0]}
         for i in range(state["gains"].shape[0]):
             out[f"gain_{i}"] = state["gains"][i, 0]
+        if self.saturation_avoidance is not None:
+            x_act = state["saturation"]["actuator"]
+            out["safe_deflection"] = x_act[0, 0]
+            out["safe_deflection_rate"] = x_act[0, 1]
+            out["linear_command"] = self.linear_command(t, state, meas, u_c)
+            out["deficiency_gain"] = state["saturation"]["deficiency_gain"][0, 0]
         return out
 
 
