@@ -769,7 +769,9 @@ def table_metrics(cfg: LandingConfig, result, index: int | None = None) -> dict[
         "status": status.reason,
         "fail_time_s": fail_time,
         "max_alpha_error_deg": float(np.degrees(metrics["peak_attitude_error"])),
-        "steady_bank_error_deg": float(np.degrees(e_phi[steady].max())) if steady.any() else 0.0,
+        "steady_bank_error_deg": (
+            float(np.degrees(e_phi[steady].max())) if steady.any() else float("nan")
+        ),
         "max_beta_deg": float(np.degrees(np.abs(h["beta"][flown]).max())),
         "max_elevon_deg": signed_peak(elevons),
         "max_rudder_deg": signed_peak(rudder),

@@ -150,11 +150,13 @@ class RLVAdaptiveAutopilot(eqx.Module):
     demands ``(delta_ail, delta_e, delta_rud)`` (rad) of eq. (4.8).
 
     **Dynamic-pressure scaling.** Surface moments scale with the dynamic pressure ``qbar``,
-    which grows several-fold from the drop to the glide; the demands are
-    ``u = (qbar_0 / qbar) Theta^T Phi`` (``qbar_0`` at the design trim, the ratio clipped
-    to ``[1 / max_scale, max_scale]``), a known positive factor that keeps the loop's
-    control effectiveness near the design's, so that the update law adapts the part of
-    ``Lambda`` that is unknown rather than the part everyone knows.
+    which grows several-fold from the drop to the glide; the feedback and feed-forward
+    part of the demands is scaled by ``qbar_0 / qbar`` (``qbar_0`` at the design trim, the
+    ratio clipped to ``[1 / max_scale, max_scale]``),
+    ``u = (qbar_0 / qbar) (Theta_x^T x + Theta_c u_c) + Theta_b``, a known positive factor
+    that keeps the loop's control effectiveness near the design's, so that the update law
+    adapts the part of ``Lambda`` that is unknown rather than the part everyone knows. The
+    bias ``Theta_b`` (the trim deflection) balances moment *coefficients* and is not scaled.
 
     Attributes:
         longitudinal: MRAC on ``LONGITUDINAL_STATES``, one input ``delta_e``.
@@ -191,12 +193,18 @@ class RLVAdaptiveAutopilot(eqx.Module):
     def demand(
         self, t: Scalar, state, x_lon, x_lat, commands, dynamic_pressure: Scalar
     ) -> Float[Array, " 3"]:
-        """``(delta_ail, delta_e, delta_rud)`` = ``(qbar_0 / qbar) Theta^T Phi``, rad."""
-        de = self.longitudinal.command(t, state["longitudinal"], x_lon, commands[0])
-        da, dr = self.lateral.command(t, state["lateral"], x_lat, commands[1])
+        """``(delta_ail, delta_e, delta_rud)``, rad: ``Theta^T Phi`` of both channels with
+        the dynamic-pressure scaling of the non-bias part."""
         ratio = self.design_dynamic_pressure / jnp.maximum(dynamic_pressure, 1.0)
         scale = jnp.clip(ratio, 1.0 / self.max_scale, self.max_scale)
-        return scale * jnp.stack([da, de[0], dr])
+
+        def channel(mrac, st, x, u_c):
+            bias = st["gains"][-1]  # the trim term balances coefficients: not scaled
+            return scale * (mrac.command(t, st, x, u_c) - bias) + bias
+
+        (de,) = channel(self.longitudinal, state["longitudinal"], x_lon, commands[0])
+        da, dr = channel(self.lateral, state["lateral"], x_lat, commands[1])
+        return jnp.stack([da, de, dr])
 
     def derivative(self, t: Scalar, state, x_lon, x_lat, commands) -> PyTree[Array]:
         return {
