@@ -30,6 +30,7 @@ from jaxfc.landing import (  # noqa: E402
     run_cases,
     table_metrics,
 )
+from jaxfc.trim import lateral_directional_model, short_period_model, trim  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 LABELS = {"barrier": "Barrier Lyapunov", "projection": "Projection", "quadratic": "Quadratic"}
@@ -129,6 +130,45 @@ def write_tables(cfg, runs, out: Path):
     return rows, text
 
 
+def design_check(cfg, out: Path) -> str:
+    """Each case's vehicle at the design trim under the nominal design gains: the largest
+    closed-loop real part per channel, and the eigenvalues of ``Lambda + Lambda^T`` with
+    ``Lambda = B_nom^+ B_case`` (MRAC's Lyapunov argument, 4.28, needs it positive)."""
+    lines = [
+        "| case | lon: max Re(eig) (1/s) | lat: max Re(eig) (1/s) | lat: eig(Lambda + Lambda^T) |",
+        "|---|---|---|---|",
+    ]
+    nominal = build_landing(cfg, "quadratic", "nominal", gusts=False)
+    b_nom = {}
+    for case in (c.name for c in cfg.cases):
+        loop = build_landing(cfg, "quadratic", case, gusts=False)
+        point = trim(loop.plant, cfg.design.altitude_m, cfg.design.airspeed_m_s, check=False)
+        cells = []
+        for name, model, integrated in (
+            ("longitudinal", short_period_model(loop.plant, point), (0,)),
+            ("lateral", lateral_directional_model(loop.plant, point), (0, 1)),
+        ):
+            a, b = np.asarray(model.a), np.asarray(model.b)
+            k = a.shape[0]
+            n = k + len(integrated)
+            a_aug = np.zeros((n, n))
+            a_aug[:k, :k] = a
+            for row, col in enumerate(integrated):
+                a_aug[k + row, col] = 1.0
+            b_aug = np.vstack([b, np.zeros((len(integrated), b.shape[1]))])
+            theta = np.asarray(getattr(nominal.autopilot, name).initial_gains)
+            eig = np.linalg.eigvals(a_aug + b_aug @ theta[:n].T)
+            cells.append(f"{eig.real.max():+.3f}")
+            b_nom.setdefault(name, b)
+            lam = np.linalg.pinv(b_nom[name]) @ b
+        sym = np.linalg.eigvalsh(lam + lam.T)
+        lam_cell = ", ".join(f"{v:+.2f}" for v in sym)
+        lines.append(f"| {case} | " + " | ".join(cells) + f" | {lam_cell} |")
+    text = "\n".join(lines) + "\n"
+    (out / "design_check.md").write_text(text)
+    return text
+
+
 def _history(result, i):
     h = {k: np.asarray(v) for k, v in result.history.items()}
     t = h.pop("t")
@@ -226,3 +266,4 @@ if __name__ == "__main__":
     _, text = write_tables(cfg, runs, out)
     figures(runs, out)
     print(text)
+    print(design_check(cfg, out))
