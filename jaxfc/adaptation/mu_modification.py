@@ -1,6 +1,8 @@
 """Positive mu-modification for adaptation under actuator limits (eq. 3.59-3.73).
 
-Pieces, each usable on its own; the closed loop wires them around an MRAC:
+Pieces, each usable on its own; :class:`jaxfc.controllers.MRAC` wires them around the
+pitch autopilot when it has a ``saturation_avoidance`` (config
+``[controller.saturation_avoidance]``), the applied deflection coming from the closed loop:
 
 1. :class:`ProjectedActuatorModel` (3.60)-(3.64): the controller's own model of the
    second-order actuator, ``x_act' = Proj(x_act, A_act x_act + B_act delta_c)`` on the
