@@ -216,6 +216,14 @@ def test_rectangular_projection_keeps_every_gain_in_its_box_in_every_case(data):
         assert np.all(gains >= lo) and np.all(gains <= hi)
         closest.append(np.min(np.minimum(gains - lo, hi - gains) / (hi - lo)))
     assert min(closest) < 0.02  # the box is active, not vacuous
+    # At these rates most cases lose control: flagged and frozen, never a crash or a NaN,
+    # while the others in the same batch fly on to the end.
+    status, fail_time = np.asarray(result.status), np.asarray(result.fail_time)
+    assert np.any(status != 0) and np.any(status == 0), status
+    assert np.all(np.isfinite(fail_time[status != 0])) and np.all(np.isnan(fail_time[status == 0]))
+    assert all(np.all(np.isfinite(np.asarray(v))) for v in result.history.values())
+    failed = int(np.flatnonzero(status != 0)[0])
+    assert table_metrics(cfg, result, failed)["remark"].startswith("failed at")
 
 
 def test_a_case_is_bit_for_bit_reproducible(step_run):

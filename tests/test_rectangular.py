@@ -35,7 +35,7 @@ def test_projection_inequality_4_33_holds_on_random_samples():
         star = (lower + delta) + (span - 2 * delta) * jax.random.uniform(keys[3], (count, k))
         y = 3.0 * jax.random.normal(keys[4], (count, k))
         gamma = jnp.exp(2.0 * jax.random.normal(keys[5], (count, k)))
-        proj = rectangular_project(theta, gamma * y, lower, upper, delta)
+        proj = jax.jit(rectangular_project)(theta, gamma * y, lower, upper, delta)
         lhs = (theta - star) * (proj / gamma - y)
         scale = jnp.abs(theta - star) * jnp.abs(y)  # round-off of Gamma^-1 (Gamma y)
         assert float(jnp.max(lhs / scale)) <= 1e-12
@@ -61,6 +61,7 @@ def test_equals_the_quadratic_law_strictly_inside_the_inner_box():
         quad = QuadraticLaw(jnp.exp(jax.random.normal(keys[0], (p,))))
         lower, upper = -jnp.ones((p, m)), 2.0 * jnp.ones((p, m))
         law = RectangularProjectionLaw(quad, lower, upper, 0.25)
+        both = jax.jit(lambda g, c: (law.derivative(g, c), quad.derivative(g, c)))
         for i in range(20):
             ks = jax.random.split(jax.random.fold_in(keys[1], i), 4)
             ctx = AdaptationContext(
@@ -71,9 +72,8 @@ def test_equals_the_quadratic_law_strictly_inside_the_inner_box():
                 nominal_gains=jnp.zeros((p, m)),
             )
             gains = jax.random.uniform(ks[3], (p, m), minval=-0.74, maxval=1.74)
-            assert np.array_equal(
-                np.asarray(law.derivative(gains, ctx)), np.asarray(quad.derivative(gains, ctx))
-            )
+            projected, plain = both(gains, ctx)
+            assert np.array_equal(np.asarray(projected), np.asarray(plain))
 
 
 MU_ALPHA, MU_C = 4.5, 3.6  # an unstable second-order plant, 1/s^2
