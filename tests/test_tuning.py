@@ -99,12 +99,13 @@ def test_margins_and_their_derivative_match_the_frequency_sweep(rigid_pid):
 
     found = jnp.asarray(crossings(rigid_pid, [t])[0])
 
-    @jax.jit
     def margins(zz):
         return margin_values(*loop_matrices(space.apply(rigid_pid, zz), t), found)
 
-    np.testing.assert_allclose(np.asarray(margins(z)), sweep(z), atol=2e-3)
-    jac = np.asarray(jax.jit(jax.jacfwd(margins))(z)["omega"])
+    # Value and derivative in one compiled forward-mode pass.
+    value, jac = jax.jit(lambda zz: jax.jvp(margins, (zz,), ({"omega": jnp.ones(())},)))(z)
+    np.testing.assert_allclose(np.asarray(value), sweep(z), atol=2e-3)
+    jac = np.asarray(jac)
     h = 1e-3
     fd = (sweep({"omega": z["omega"] + h}) - sweep({"omega": z["omega"] - h})) / (2 * h)
     assert np.all(np.abs(jac) > 0.1)
@@ -226,3 +227,76 @@ def test_dispersed_training_cases_are_the_cases_a_study_with_that_seed_flies():
     np.testing.assert_array_equal(np.asarray(batch.values), np.asarray(runner.values(np.arange(5))))
     again = dispersed_cases(spec, 7, 5)
     np.testing.assert_array_equal(np.asarray(batch.values), np.asarray(again.values))
+
+
+def test_a_scheduled_reference_model_is_tuned_knot_by_knot_and_written_back_as_a_schedule():
+    knots = ["controller.reference_time_s=[0.0,50.0,100.0]", "controller.omega_rad_s=[3.5,2.5,3.5]"]
+    loop = build_closed_loop(load_config(RUNS / "ch2_guidance.toml", knots))
+    space = ParameterSpace.unbounded(("omega",))
+    z = space.initial(loop)
+    assert z["omega"].shape == (3,)
+    z = {"omega": jnp.log(jnp.array([4.0, 2.0, 3.0]))}
+    values = space.config_values(z)
+    assert values["omega_rad_s"] == pytest.approx([4.0, 2.0, 3.0])
+    cfg = load_config(
+        RUNS / "ch2_guidance.toml", [knots[0], "controller.omega_rad_s=[4.0,2.0,3.0]"]
+    )
+    built = build_closed_loop(cfg)
+    tuned = space.apply(loop, z)
+    np.testing.assert_allclose(
+        np.asarray(tuned.controller.reference.omega), [4.0, 2.0, 3.0], rtol=1e-6
+    )
+    np.testing.assert_allclose(
+        np.asarray(tuned.controller.initial_gains),
+        np.asarray(built.controller.initial_gains),
+        rtol=1e-5,
+    )
+
+
+@pytest.mark.parametrize(
+    "overrides, name, config_key, value",
+    [
+        (
+            [
+                "controller.law=projection_dead_zone",
+                "controller.theta_max=30.0",
+                "controller.dead_zone_radius_deg=0.02",
+            ],
+            "theta_max",
+            "theta_max",
+            30.0,
+        ),
+        (
+            [
+                "controller.law=projection_dead_zone",
+                "controller.theta_max=30.0",
+                "controller.dead_zone_radius_deg=0.02",
+            ],
+            "dead_zone_radius",
+            "dead_zone_radius_deg",
+            0.02,
+        ),
+        (
+            [
+                "controller.law=barrier",
+                "controller.barrier_f_max=5.0",
+                "controller.barrier_error_weight=[1.0,1.0,1.0]",
+            ],
+            "barrier_f_max",
+            "barrier_f_max",
+            5.0,
+        ),
+    ],
+    ids=["projection_bound", "dead_zone_width", "barrier_size"],
+)
+def test_robust_law_numbers_are_found_and_written_back_in_config_units(
+    overrides, name, config_key, value
+):
+    loop = build_closed_loop(load_config(RUNS / "ch2_guidance.toml", overrides))
+    space = ParameterSpace.unbounded((name,))
+    z = space.initial(loop)
+    assert space.config_values(z)[config_key] == pytest.approx(value, rel=1e-6)
+    doubled = space.apply(loop, {name: z[name] + np.log(2.0)})
+    assert space.config_values(space.initial(doubled))[config_key] == pytest.approx(
+        2 * value, rel=1e-5
+    )

@@ -213,8 +213,9 @@ MARGIN_KEYS = ("upper", "lower", "phase")  # columns of a crossings array
 
 def _response(a, b, c, w):
     """``L(j w) = -C (j w I - A)^-1 B`` at one frequency (JAX, differentiable)."""
-    eye = jnp.eye(a.shape[0])
-    return -(c @ jnp.linalg.solve(1j * w * eye - a.astype(complex), b.astype(complex)))
+    cdtype = jnp.result_type(a.dtype, 1j)  # complex64 for float32 loops, complex128 for x64
+    eye = jnp.eye(a.shape[0], dtype=cdtype)
+    return -(c @ jnp.linalg.solve(1j * w * eye - a.astype(cdtype), b.astype(cdtype)))
 
 
 def _phase_offset(response):

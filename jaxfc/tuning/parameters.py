@@ -68,6 +68,8 @@ class Tunable:
         scale: SI value = ``scale`` x config value (e.g. degrees to radians).
         description: what it is, with its config unit.
         reference: a reference-model number (re-matches the initial gains when set).
+        listed: the config value is always a list (one per gain); otherwise a number,
+            or a list when the leaf holds several values (a schedule's knots).
     """
 
     get: Callable
@@ -75,6 +77,7 @@ class Tunable:
     scale: float = 1.0
     description: str = ""
     reference: bool = False
+    listed: bool = False
 
 
 TUNABLES: dict[str, Tunable] = {
@@ -100,6 +103,7 @@ TUNABLES: dict[str, Tunable] = {
         lambda lp: _base_law(lp.controller.law).gamma,
         "gamma",
         description="adaptation rates Gamma, one per adapted gain (SI)",
+        listed=True,
     ),
     "theta_max": Tunable(
         lambda lp: _law_of(lp.controller.law, ProjectionLaw).theta_max,
@@ -210,11 +214,12 @@ class ParameterSpace(eqx.Module):
         return loop
 
     def config_values(self, z: dict) -> dict:
-        """``{config_key: value}`` in config units (lists for vectors) of ``z``."""
+        """``{config_key: value}`` in config units of ``z`` (see :attr:`Tunable.listed`)."""
         out = {}
         for name, value in self.to_values(z).items():
-            v = np.asarray(value, dtype=float) / TUNABLES[name].scale
-            out[TUNABLES[name].config_key] = v.tolist() if v.ndim else float(v)
+            t = TUNABLES[name]
+            v = np.asarray(value, dtype=float) / t.scale
+            out[t.config_key] = v.tolist() if t.listed or v.size > 1 else float(v.reshape(()))
         return out
 
 
