@@ -231,16 +231,18 @@ def figures(runs, out: Path):
         ax[-1, 0].set_xlabel("time (s)")
         ax[-1, 1].set_xlabel("time (s)")
         paths.append(_save(fig, out / f"{tag}_controls.png"))
-        # Adapted gains.
-        fig, ax = plt.subplots(1, 3, figsize=(13, 4), sharex=True)
+        # Adapted gains, as deviations from the design (the initial, matched gains).
+        fig, ax = plt.subplots(2, 3, figsize=(13, 6), sharex=True)
         for k, c in enumerate(CONTROLLERS):
             t, h = data[c]
-            ax[k].plot(t, h["gains_longitudinal"][:, :, 0], lw=1)
-            ax[k].plot(t, h["gains_lateral"].reshape(len(t), -1), lw=0.8, ls=":")
-            ax[k].set_title(f"{LABELS[c]}: adapted gains")
-            ax[k].set_xlabel("time (s)")
-            ax[k].grid(alpha=0.3)
-        ax[0].set_ylabel("gain (SI); solid: longitudinal, dotted: lateral")
+            for row, name in enumerate(("longitudinal", "lateral")):
+                g = h[f"gains_{name}"].reshape(len(t), -1)
+                ax[row, k].plot(t, g - g[0], lw=0.9)
+                ax[row, k].grid(alpha=0.3)
+            ax[0, k].set_title(f"{LABELS[c]}: adapted gains - initial")
+            ax[1, k].set_xlabel("time (s)")
+        ax[0, 0].set_ylabel("longitudinal (SI)")
+        ax[1, 0].set_ylabel("lateral (SI)")
         paths.append(_save(fig, out / f"{tag}_gains.png"))
     return paths
 
