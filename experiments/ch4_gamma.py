@@ -1,7 +1,7 @@
 """Thesis section 4.3.1's claim that the rectangular projection tolerates "a higher
-adaptation rate": every update law flies the nominal vehicle and Table 4.1 case 2 with
+adaptation rate": every update law flies the nominal vehicle and Table 4.1 cases 2, 3 with
 both channels' adaptation rates multiplied by 1, 2.5, 5 and 10 (one batched solve per
-law: the rates are array leaves, so the 8 cases share one compilation).
+law: the rates are array leaves, so the 12 cases share one compilation).
 
 Writes ``gamma.md`` / ``gamma.csv`` under ``experiments/results/ch4_landing/`` and prints
 the table.
@@ -19,7 +19,7 @@ from jaxfc.landing import CONTROLLERS, build_landing, load_landing_config, run_c
 
 ROOT = Path(__file__).resolve().parent.parent
 MULTIPLIERS = (1.0, 2.5, 5.0, 10.0)
-CASES = ("nominal", "case2")
+CASES = ("nominal", "case2", "case3")
 
 
 def _scaled(cfg, controller, k):
