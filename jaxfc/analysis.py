@@ -179,9 +179,14 @@ def actuator_loop(loop, t: float, freqs: np.ndarray | None = None):
     """
     a, b, c = (np.asarray(m, dtype=float) for m in loop_matrices(loop, t))
     w = np.logspace(-3, 3, 20001) if freqs is None else np.asarray(freqs, dtype=float)
+    return w, loop_response(a, b, c, w), (a, b, c)
+
+
+def loop_response(a, b, c, freqs) -> np.ndarray:
+    """``L(j w) = -C (j w I - A)^-1 B`` of the loop matrices of :func:`loop_matrices` on
+    ``freqs`` (rad/s)."""
     eye = np.eye(a.shape[0])
-    response = np.array([-c @ np.linalg.solve(1j * wk * eye - a, b) for wk in w])
-    return w, response, (a, b, c)
+    return np.array([-c @ np.linalg.solve(1j * wk * eye - a, b) for wk in np.asarray(freqs)])
 
 
 def loop_margins(loop, t: float, freqs: np.ndarray | None = None) -> Margins:
@@ -191,16 +196,22 @@ def loop_margins(loop, t: float, freqs: np.ndarray | None = None) -> Margins:
 
 
 def perturbed_loop_matrices(loop, vehicles: list, times) -> list:
-    """``[(A, B, C)]`` (NumPy, leading case axis) of ``loop`` flown by each of
-    ``vehicles`` (e.g. perturbation corners of the nominal vehicle, autopilot unchanged),
-    one entry per frozen time in ``times``: one vmapped ``jacfwd`` per time, compiled once.
-    """
+    """:func:`batched_loop_matrices` of ``loop`` flown by each of ``vehicles`` (e.g. the
+    perturbation corners of the nominal vehicle; the autopilot unchanged)."""
     import equinox as eqx
+
+    loops = [eqx.tree_at(lambda lp: lp.plant.vehicle, loop, v) for v in vehicles]
+    return batched_loop_matrices(loops, times)
+
+
+def batched_loop_matrices(loops: list, times) -> list:
+    """``[(A, B, C)]`` (NumPy, leading case axis) of closed loops of one structure (their
+    numbers may differ), one entry per frozen time in ``times``: one vmapped ``jacfwd``
+    per time, compiled once."""
     import jax
 
     from .simulate import BatchedSystem
 
-    loops = [eqx.tree_at(lambda lp: lp.plant.vehicle, loop, v) for v in vehicles]
     batch = BatchedSystem.stacked(loops)
 
     @jax.jit

@@ -8,7 +8,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxfc.analysis import classical_margins, closed_loop_poles, perturbed_loop_matrices
+from jaxfc.analysis import (
+    classical_margins,
+    closed_loop_poles,
+    loop_response,
+    perturbed_loop_matrices,
+)
 from jaxfc.build import build_closed_loop
 from jaxfc.config import ConfigError, load_config
 from jaxfc.filters import slope_blending_filter
@@ -105,8 +110,7 @@ def test_without_the_blend_the_reversed_bending_slope_destabilises_the_loop(corn
 def test_the_chapter3_design_meets_its_stated_margins(corner_matrices, t):
     a, b, c = (m[-1] for m in corner_matrices["blended"][t])  # the nominal vehicle
     w = np.logspace(-2, 2.5, 4000)
-    eye = np.eye(a.shape[0])
-    m = classical_margins(w, np.array([-c @ np.linalg.solve(1j * wk * eye - a, b) for wk in w]))
+    m = classical_margins(w, loop_response(a, b, c, w))
     assert m.lower_gain_margin_db <= -6.0
     assert m.upper_gain_margin_db >= 6.0
     assert m.phase_margin_deg >= 30.0

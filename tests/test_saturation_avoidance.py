@@ -5,7 +5,7 @@ is kept, and bad settings are refused before anything is built."""
 import numpy as np
 import pytest
 
-from jaxfc.analysis import loop_margins
+from jaxfc.analysis import batched_loop_matrices, classical_margins, loop_response
 from jaxfc.build import build_closed_loop
 from jaxfc.config import ConfigError, load_config
 from jaxfc.metrics import Status
@@ -17,7 +17,7 @@ SAFE_POSITION_DEG, SAFE_RATE_DEG_S = 8.0, 3.0
 RIGID = [
     "vehicle.plant=rigid",
     "filter.kind=none",
-    "run.t_final_s=14",
+    "run.t_final_s=12",
     "sensors.rate_noise_deg_s=0",
 ]
 MOD = [
@@ -78,15 +78,21 @@ def test_the_deficiency_gain_starts_at_the_nominal_control_effectiveness(root, r
 def test_a_fast_actuator_model_keeps_the_stated_margins(root):
     """The blend puts the model's lag in series with the actuator's: at the actuator's own
     bandwidth the phase margin is lost, at four times it the margins hold."""
-    slow = [
+    limits = [
         "controller.saturation_avoidance.position_limit_deg=6",
         "controller.saturation_avoidance.rate_limit_deg_s=8",
     ]
-    m_slow = loop_margins(build_closed_loop(_config(root, *slow)), 50.0, np.logspace(-2, 2.5, 3000))
-    fast = [*slow, "controller.saturation_avoidance.model_frequency_rad_s=200"]
-    m_fast = loop_margins(build_closed_loop(_config(root, *fast)), 50.0, np.logspace(-2, 2.5, 3000))
-    assert m_slow.phase_margin_deg < 20.0
-    assert m_fast.phase_margin_deg >= 30.0 and m_fast.upper_gain_margin_db >= 6.0
+    loops = [
+        build_closed_loop(
+            _config(root, *limits, f"controller.saturation_avoidance.model_frequency_rad_s={w}")
+        )
+        for w in (50.0, 200.0)
+    ]
+    ((a, b, c),) = batched_loop_matrices(loops, [50.0])
+    w = np.logspace(-2, 2.5, 3000)
+    slow, fast = (classical_margins(w, loop_response(a[i], b[i], c[i], w)) for i in (0, 1))
+    assert slow.phase_margin_deg < 20.0
+    assert fast.phase_margin_deg >= 30.0 and fast.upper_gain_margin_db >= 6.0
 
 
 @pytest.mark.parametrize(
