@@ -11,6 +11,7 @@ from jaxfc.runner import simulate_config
 from jaxfc.studies import (
     corner_values,
     find_threshold,
+    fly_perturbed,
     nominal_and_corners,
     perturbed_configs,
     with_controller,
@@ -160,7 +161,15 @@ def _single(cfg, perturbation):
     return {k: float(v) for k, v in to_report_units(r.metrics).items()}
 
 
-def test_nominal_and_corners_reproduce_single_runs_bit_for_bit(short_study):
+def _alone(cfg, batch, index):
+    r = fly_perturbed(with_controller(cfg, SECTION, save_history=False), batch)
+    return {k: float(v[index]) for k, v in to_report_units(r.metrics).items()}
+
+
+def test_a_corner_is_the_same_in_any_batch_bit_for_bit(short_study):
+    """The study's row of a corner is that corner flown in another batch (other cases, at
+    another position) to the last bit: batch composition never leaks into a case. (Same
+    batch size, so the compiled study program is reused.)"""
     cfg, (nominal, corners) = short_study
     assert len(corners) == 4
     assert [(c["aero"], c["sensor_slope"]) for c in corners] == [
@@ -169,13 +178,20 @@ def test_nominal_and_corners_reproduce_single_runs_bit_for_bit(short_study):
         (0.3, -2.0),
         (0.3, 1.0),
     ]
-    direct = _single(cfg, {})
-    for k, v in direct.items():
-        assert nominal[k] == v, k
-    corner = corners[2]
-    direct = _single(cfg, {"aero": 0.3, "sensor_slope": -2.0})
-    for k, v in direct.items():
-        assert corner[k] == v, k
+    others = [{"aero": a, "sensor_slope": 0.5 * a} for a in (0.1, -0.2, 0.25, 0.05)]
+    batch = [others[0], others[1], {"aero": 0.3, "sensor_slope": -2.0}, others[2], others[3]]
+    for k, v in _alone(cfg, batch, 2).items():
+        assert corners[2][k] == v, k
     assert nominal["status"] == "OK" and np.isnan(nominal["fail_time_s"])
     # the perturbation reaches the plant: corners differ from the nominal case
     assert all(c["iae"] != nominal["iae"] for c in corners)
+
+
+def test_nominal_and_corners_agree_with_direct_single_runs(short_study):
+    """The batched rows against the unbatched run of the same config: the same case, equal
+    to float32 rounding (XLA rounds the vmapped and the unbatched programs differently)."""
+    cfg, (nominal, corners) = short_study
+    for row, pert in ((nominal, {}), (corners[1], {"aero": -0.3, "sensor_slope": 1.0})):
+        direct = _single(cfg, pert)
+        for k, v in direct.items():
+            assert row[k] == pytest.approx(v, rel=1e-5, abs=1e-9), k
