@@ -124,7 +124,7 @@ class SurrogateLoop(eqx.Module):
         lp, act = self.loop, self.loop.actuator
         dy = lp.vector_field(t, y, meas)
         delta = act.deflection(y["actuator"])
-        seen = lp.autopilot_input(y, meas)
+        seen = lp.autopilot_input(y, meas, t)
         delta_c = lp.controller.command(t, y["controller"], seen, lp.command(t))
         b = self.band
         near = lambda x, limit: jax.nn.sigmoid((jnp.abs(x) / limit - 1.0 + b) / (b / 4.0))  # noqa: E731
