@@ -131,10 +131,13 @@ def figures(flown, out):
     paths = []
     for window, suffix in ((None, ""), (ZOOM, "_zoom")):
         fig, axes = plt.subplots(len(panels), 1, figsize=(9, 13), sharex=True)
-        for label, (h, _, _, _, safe) in flown.items():
+        for label, (h, _, _, fail_time, safe) in flown.items():
             h = {k: np.asarray(v) for k, v in h.items()}
             t, c = h["t"], colors[label]
-            sel = slice(None) if window is None else (t >= window[0]) & (t <= window[1])
+            # A lost case is frozen from its fail time on: drawn up to there.
+            sel = t < fail_time if np.isfinite(fail_time) else np.ones_like(t, bool)
+            if window is not None:
+                sel &= (t >= window[0]) & (t <= window[1])
             ax = axes[0]
             ax.plot(t[sel], np.degrees(h["deflection_command"][sel]), "--", color=c, lw=0.7)
             ax.plot(t[sel], np.degrees(h["deflection"][sel]), "-", color=c, lw=1.0, label=label)
