@@ -1,22 +1,29 @@
 """Monte Carlo throughput of jaxfc against the alternatives a user would otherwise pick.
 
-Same closed loop for all (the default study's base run: rigid launch vehicle with drift,
-second-order limited actuator, 100 Hz sampled noisy sensors, zero-lag adaptive PID,
-shears and gust; 1 ms Heun; thrust dispersed):
+Two closed loops, both the base case of a project study flown by its zero-lag adaptive PID
+(second-order limited actuator, 100 Hz sampled noisy sensors, shears and gust; the study's
+default step, Heun), thrust dispersed:
+
+* ``flexible``: the default study (``configs/studies/default.toml``): flexible vehicle
+  with LOX slosh and the first bending mode, the sensors seeing the mode slopes; also
+  flown with the EKF between sensors and autopilot (jaxfc only);
+* ``rigid``: the rigid dispersion study (rigid plant with drift).
+
+For each, in the same run:
 
 * jaxfc: the study's chunk function (one compile; batched, inside-vmapped diffrax solve,
-  sharded over the local devices) at N = 256 and N = 4096 cases x 100 s;
+  case-last layout, sharded over the local devices) at N = 256 and N = 4096 cases x 100 s;
 * a hand-written ``lax.scan`` Heun integrator of the same JAX vector field, batched the
   same way (the floor for any JAX implementation);
 * a hand-batched NumPy fixed-step Heun integrator (``numpy_reference.py``);
 * a per-case SciPy ``solve_ivp`` loop (RK45, max_step = dt, one call per frame).
 
 The NumPy and SciPy paths are timed on shorter horizons and scaled to 100 s (their cost is
-linear in the horizon; the JSON says so). Prints JSON with cases/s, ratios, compile time
-and peak memory. Run with ``XLA_FLAGS=--xla_force_host_platform_device_count=2`` to shard
-over both cores.
+linear in the horizon; the JSON says so), and checked to fly the same dynamics as jaxfc.
+Prints JSON with cases/s, ratios, compile time and peak memory. Run with
+``XLA_FLAGS=--xla_force_host_platform_device_count=2`` to shard over both cores.
 
-    python benchmarks/bench_montecarlo.py [--quick]
+    python benchmarks/bench_montecarlo.py [--quick] [--loops flexible,rigid]
 """
 
 from __future__ import annotations
@@ -35,14 +42,17 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_simulate import hand_scan  # noqa: E402
-from numpy_reference import Model, numpy_batched, scipy_per_case  # noqa: E402
+from numpy_reference import FlexibleModel, Model, numpy_batched, scipy_per_case  # noqa: E402
 
 from jaxfc import dispersion as D  # noqa: E402
-from jaxfc.config import PROJECT_CONFIGS  # noqa: E402
+from jaxfc.config import PROJECT_CONFIGS, parse_config  # noqa: E402
 from jaxfc.montecarlo import ChunkRunner  # noqa: E402
-from jaxfc.simulate import BatchedSystem, frame_counts  # noqa: E402, F401
+from jaxfc.simulate import BatchedSystem, frame_counts  # noqa: E402
 from jaxfc.studies import with_controller  # noqa: E402
 from jaxfc.study_config import load_study  # noqa: E402
+
+STUDIES = {"flexible": "default.toml", "rigid": "slv_rigid_dispersion.toml"}
+BIG_CHUNK = 1024  # cases per compiled chunk for the N = 4096 figure
 
 
 def hand_scan_batch(loop, values, keys, apply, t_final, dt):
@@ -50,40 +60,48 @@ def hand_scan_batch(loop, values, keys, apply, t_final, dt):
     return hand_scan(BatchedSystem(loop, values, apply, values.shape[0]), keys, t_final, dt)
 
 
-def main():
-    p = argparse.ArgumentParser()
-    p.add_argument("--quick", action="store_true", help="N = 256 only, short alternatives")
-    a = p.parse_args()
-    study, base, controllers = load_study(PROJECT_CONFIGS / "studies" / "default.toml")
+def throughput(cfg, spec, n_total, chunk):
+    """(compile s, cases/s over n_total cases in chunks, compiles) of jaxfc's chunk runner."""
+    runner = ChunkRunner(cfg, spec, chunk, seed=0)
+    t0 = time.perf_counter()
+    runner.run(np.arange(chunk))
+    first = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    for j in range(n_total // chunk):
+        runner.run(np.arange(chunk * (j + 1), chunk * (j + 2)))
+    total = time.perf_counter() - t0
+    return runner, first - total * chunk / n_total, n_total / total, total
+
+
+def measure(name: str, quick: bool) -> dict:
+    study, base, controllers = load_study(PROJECT_CONFIGS / "studies" / STUDIES[name])
     cfg = with_controller(base, controllers["Adaptive PID"], save_history=False)
     spec = D.DispersionSpec(("thrust",), (D.Uniform(-0.1, 0.1),), None)
     dt, tf = cfg.run.dt_s, cfg.run.t_final_s
-    out = {
-        "closed_loop": "rigid SLV + actuator + sensors + zero-lag adaptive PID + wind",
-        "t_final_s": tf,
-        "dt_s": dt,
-        "devices": [str(d) for d in jax.local_devices()],
-    }
+    out = {"study": STUDIES[name], "plant": cfg.vehicle.plant, "t_final_s": tf, "dt_s": dt}
 
-    runner = ChunkRunner(cfg, spec, 256, seed=0)
-    t0 = time.perf_counter()
-    runner.run(np.arange(256))
-    first = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    runner.run(np.arange(256, 512))
-    steady = time.perf_counter() - t0
-    out["jaxfc"] = {
-        "compile_s": round(first - steady, 2),
-        "cases_per_s_N256": round(256 / steady, 1),
-    }
-    if not a.quick:
-        t0 = time.perf_counter()
-        for j in range(16):
-            runner.run(np.arange(256 * j, 256 * (j + 1)))
-        total = time.perf_counter() - t0
-        out["jaxfc"]["N4096_seconds"] = round(total, 2)
-        out["jaxfc"]["cases_per_s_N4096"] = round(4096 / total, 1)
-    out["jaxfc"]["compiles"] = runner.traces
+    runner, compile_s, rate, _ = throughput(cfg, spec, 256, 256)
+    out["jaxfc"] = {"compile_s": round(compile_s, 2), "cases_per_s_N256": round(rate, 1)}
+    if not quick:
+        big, _, rate, total = throughput(cfg, spec, 4096, BIG_CHUNK)
+        out["jaxfc"].update(
+            {
+                "chunk_size_N4096": BIG_CHUNK,
+                "N4096_seconds": round(total, 2),
+                "cases_per_s_N4096": round(rate, 1),
+            }
+        )
+        if name == "flexible":
+            ekf = cfg.to_dict()
+            ekf["estimator"] = {"kind": "ekf"}
+            ekf_cfg = parse_config(ekf, source="flexible+ekf")
+            _, c_ekf, rate_ekf, total_ekf = throughput(ekf_cfg, spec, 4096, BIG_CHUNK)
+            out["jaxfc_with_ekf"] = {
+                "compile_s": round(c_ekf, 2),
+                "N4096_seconds": round(total_ekf, 2),
+                "cases_per_s_N4096": round(rate_ekf, 1),
+            }
+    out["jaxfc"]["compiles_per_runner"] = runner.traces
 
     cases = jnp.arange(256)
     values = runner.values(cases)
@@ -95,17 +113,17 @@ def main():
     t_scan = time.perf_counter() - t0
     out["hand_lax_scan"] = {"cases_per_s_N256": round(256 / t_scan, 1)}
 
-    model = Model(runner.loop)
+    model = (FlexibleModel if cfg.vehicle.plant == "flexible" else Model)(runner.loop)
     frames = frame_counts(tf, dt, model.period)[0]
     noise = np.asarray(jax.vmap(lambda k: jax.random.normal(k, (frames, 2)))(keys))
     thrust = 1.0 + np.asarray(values)[:, 0]
-    h_np = 2.0 if a.quick else 10.0
+    h_np = 2.0 if quick else 10.0
     t0 = time.perf_counter()
     iae_np = numpy_batched(model, thrust, noise, h_np, dt)
     t_np = (time.perf_counter() - t0) * tf / h_np
     out["numpy_batched"] = {"horizon_timed_s": h_np, "cases_per_s_N256": round(256 / t_np, 2)}
 
-    h_sp = 0.5 if a.quick else 2.0
+    h_sp = 0.5 if quick else 2.0
     t0 = time.perf_counter()
     scipy_per_case(model, float(thrust[0]), noise[0], h_sp, dt)
     t_sp = (time.perf_counter() - t0) * tf / h_sp
@@ -120,20 +138,36 @@ def main():
         devices=jax.local_devices()[:1],
     )
     iae_short = short.run(np.arange(8))[0]["iae"]
-    out["check_same_dynamics_max_rel_iae_difference"] = float(
+    out["check_same_dynamics_max_rel_iae_difference_numpy"] = float(
         np.max(np.abs(iae_short - iae_np[:8]) / np.abs(iae_np[:8]))
     )
-    ref = runner.run(np.arange(256))[0]["iae"]
-    out["check_hand_scan_max_rel_iae_difference"] = float(
-        np.max(np.abs(np.asarray(iae_scan) - ref) / np.abs(ref))
+    metrics, status, _ = runner.run(np.arange(256))[:3]
+    flown = status == 0  # the hand scan has no divergence check: compare the cases that flew
+    ref = metrics["iae"][flown]
+    out["check_same_dynamics_max_rel_iae_difference_hand_scan"] = float(
+        np.max(np.abs(np.asarray(iae_scan)[flown] - ref) / np.abs(ref))
     )
+    out["cases_flagged_diverged_of_256"] = int(np.sum(~flown))
 
     j = out["jaxfc"]["cases_per_s_N256"]
     out["ratios"] = {
         "jaxfc_over_numpy_batched": round(j / out["numpy_batched"]["cases_per_s_N256"], 1),
         "jaxfc_over_scipy_per_case": round(j / out["scipy_solve_ivp_per_case"]["cases_per_s"], 0),
-        "hand_scan_over_jaxfc_time": round(j and out["hand_lax_scan"]["cases_per_s_N256"] / j, 2),
+        "jaxfc_time_over_hand_scan_time": round(out["hand_lax_scan"]["cases_per_s_N256"] / j, 2),
     }
+    return out
+
+
+def main():
+    p = argparse.ArgumentParser()
+    p.add_argument("--quick", action="store_true", help="N = 256 only, short alternatives")
+    p.add_argument("--loops", default="flexible,rigid", help="comma list of flexible, rigid")
+    a = p.parse_args()
+    out = {"devices": [str(d) for d in jax.local_devices()]}
+    for name in a.loops.split(","):
+        if name not in STUDIES:
+            p.error(f"--loops: unknown closed loop {name!r}; choose from {sorted(STUDIES)}")
+        out[name] = measure(name, a.quick)
     out["peak_rss_GB"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6, 2)
     print(json.dumps(out, indent=2))
 

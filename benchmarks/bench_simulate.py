@@ -1,12 +1,22 @@
-"""Single-case and small-batch cost of jaxfc's simulator against a hand-written scan.
+"""Cost of jaxfc's simulator against the other ways a JAX user would integrate the loop.
 
-The alternative a JAX user would otherwise write is a bare ``lax.scan`` of Heun steps
-over the same vector field, with the same sample-and-hold per autopilot frame and no
-running maxima. Both run the default config (rigid launch vehicle, adaptive PID, noise,
-100 s at 1 ms). Prints JSON: compile and run times, cases/s for a vmapped batch, and the
-ratio jaxfc / hand scan (lower is better; 1.0 = no overhead).
+All paths fly the same closed loop (the default study's base case: flexible launch
+vehicle with slosh and bending, actuator, 100 Hz sampled noisy sensors, zero-lag adaptive
+PID, shears and gust; 100 s at the study's step, Heun), for a batch of cases:
 
-    python benchmarks/bench_simulate.py [--batch 64] [--t-final 100]
+* ``jaxfc``: :func:`jaxfc.simulate.simulate` on a :class:`~jaxfc.simulate.BatchedSystem`
+  (one fixed-step ``diffrax.diffeqsolve`` per autopilot frame over the batched state, the
+  per-case vector field vmapped inside, case-last layout, running maxima at every step and
+  divergence checks at every frame);
+* ``vmap_around_simulate``: ``jax.vmap`` of the single-case simulator over the cases
+  (solver bookkeeping batched too);
+* ``hand_scan``: a bare ``lax.scan`` of Heun steps with the same sample-and-hold, no
+  running maxima and no status checks: the floor for any JAX implementation.
+
+Prints JSON: compile and run times, cases/s, and each alternative's time over jaxfc's
+(above 1 = jaxfc is faster).
+
+    python benchmarks/bench_simulate.py [--batch 256] [--t-final 100]
 """
 
 import argparse
@@ -16,17 +26,23 @@ import time
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 
-from jaxfc.build import build_closed_loop, case_key
-from jaxfc.cli import _default_config_path
-from jaxfc.config import load_config
-from jaxfc.simulate import frame_counts, simulate
+from jaxfc import dispersion as D
+from jaxfc.config import PROJECT_CONFIGS
+from jaxfc.montecarlo import ChunkRunner
+from jaxfc.simulate import BatchedSystem, frame_counts, simulate
+from jaxfc.studies import with_controller
+from jaxfc.study_config import load_study
 
 
 def hand_scan(system, key, t_final, dt):
     """Heun with the measurement held per frame: the same numerics, none of the extras
     (no diffrax, no running maxima, no status checks). ``system`` is one closed loop or a
-    :class:`~jaxfc.simulate.BatchedSystem` (then ``key`` holds one key per case)."""
+    :class:`~jaxfc.simulate.BatchedSystem` (then ``key`` holds one key per case), laid out
+    case-last as jaxfc's simulator lays it out. Returns the IAE metric."""
+    if isinstance(system, BatchedSystem):
+        system = system.case_last()
     frames, steps = frame_counts(t_final, dt, system.sample_period)
     noise = system.sample_noise(key, frames)
 
@@ -45,62 +61,69 @@ def hand_scan(system, key, t_final, dt):
         return jax.lax.scan(step, y, jnp.arange(steps, dtype=float))[0], None
 
     y, _ = jax.lax.scan(frame, system.init(), (jnp.arange(frames, dtype=float), noise))
-    return y["metrics"][..., 0]
+    return y["metrics"][0]
 
 
 def timed(fn, *args):
+    """(first call s, best of two further calls s, output)."""
     t0 = time.perf_counter()
     out = jax.block_until_ready(fn(*args))
     first = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    jax.block_until_ready(fn(*args))
-    return out, first - (time.perf_counter() - t0), time.perf_counter() - t0
+    best = float("inf")
+    for _ in range(2):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        best = min(best, time.perf_counter() - t0)
+    return first - best, best, np.asarray(out)
 
 
 def main():
     p = argparse.ArgumentParser()
-    p.add_argument("--batch", type=int, default=64)
+    p.add_argument("--batch", type=int, default=256)
     p.add_argument("--t-final", type=float, default=100.0)
     a = p.parse_args()
-    cfg = load_config(
-        _default_config_path(), [f"run.t_final_s={a.t_final}", "run.save_history=false"]
+    study, base, controllers = load_study(PROJECT_CONFIGS / "studies" / "default.toml")
+    cfg = with_controller(
+        base, controllers["Adaptive PID"], save_history=False, t_final_s=a.t_final
     )
-    loop = build_closed_loop(cfg)
-    dt, tf = cfg.run.dt_s, cfg.run.t_final_s
-    ours = eqx.filter_jit(lambda lp, k: simulate(lp, k, tf, dt).metrics["iae"])
-    theirs = eqx.filter_jit(lambda lp, k: hand_scan(lp, k, tf, dt))
-    key = case_key(0, 0)
-    iae_ours, c_ours, r_ours = timed(ours, loop, key)
-    iae_theirs, c_theirs, r_theirs = timed(theirs, loop, key)
-    keys = jax.vmap(lambda i: case_key(0, i))(jnp.arange(a.batch))
-    batch_ours = eqx.filter_jit(eqx.filter_vmap(lambda k: simulate(loop, k, tf, dt).metrics["iae"]))
-    batch_theirs = eqx.filter_jit(eqx.filter_vmap(lambda k: hand_scan(loop, k, tf, dt)))
-    _, _, rb_ours = timed(batch_ours, keys)
-    _, _, rb_theirs = timed(batch_theirs, keys)
-    print(
-        json.dumps(
-            {
-                "config": "default (rigid SLV, adaptive PID, noise)",
-                "t_final_s": tf,
-                "dt_s": dt,
-                "devices": [str(d) for d in jax.devices()],
-                "single_case": {
-                    "jaxfc_compile_s": round(c_ours, 3),
-                    "jaxfc_run_s": round(r_ours, 4),
-                    "hand_scan_compile_s": round(c_theirs, 3),
-                    "hand_scan_run_s": round(r_theirs, 4),
-                    "ratio_jaxfc_over_hand_scan": round(r_ours / r_theirs, 3),
-                    "iae_rel_difference": float(abs(iae_ours - iae_theirs) / abs(iae_theirs)),
-                },
-                f"vmap_batch_{a.batch}": {
-                    "jaxfc_cases_per_s": round(a.batch / rb_ours, 2),
-                    "hand_scan_cases_per_s": round(a.batch / rb_theirs, 2),
-                    "ratio_jaxfc_over_hand_scan": round(rb_ours / rb_theirs, 3),
-                },
-            },
-            indent=2,
-        )
-    )
+    spec = D.DispersionSpec(("thrust",), (D.Uniform(-0.1, 0.1),), None)
+    n, dt, tf = a.batch, cfg.run.dt_s, cfg.run.t_final_s
+    runner = ChunkRunner(cfg, spec, n, 0, devices=jax.local_devices()[:1])
+    cases = jnp.arange(n)
+    values = runner.values(cases)
+    keys = jax.vmap(lambda i: D.case_key(0, i, D.NOISE_STREAM))(cases)
+
+    def batched(loop, v):
+        return BatchedSystem(loop, v, spec.apply, n)
+
+    paths = {
+        "jaxfc": lambda lp, v, k: simulate(batched(lp, v), k, tf, dt).metrics["iae"],
+        "vmap_around_simulate": lambda lp, v, k: jax.vmap(
+            lambda vi, ki: simulate(spec.apply(lp, vi), ki, tf, dt).metrics["iae"]
+        )(v, k),
+        "hand_scan": lambda lp, v, k: hand_scan(batched(lp, v), k, tf, dt),
+    }
+    out = {
+        "closed_loop": "flexible SLV (slosh, bending) + actuator + sensors + adaptive PID + wind",
+        "batch": n,
+        "t_final_s": tf,
+        "dt_s": dt,
+        "devices": [str(d) for d in jax.local_devices()[:1]],
+    }
+    iae = {}
+    for name, fn in paths.items():
+        c, r, iae[name] = timed(eqx.filter_jit(fn), runner.loop, values, keys)
+        out[name] = {"compile_s": round(c, 2), "run_s": round(r, 3), "cases_per_s": round(n / r, 1)}
+    ok = np.isfinite(iae["hand_scan"])  # diverging cases go non-finite without the checks
+    for name in paths:
+        if name != "jaxfc":
+            out[name]["time_over_jaxfc"] = round(
+                out["jaxfc"]["cases_per_s"] / out[name]["cases_per_s"], 2
+            )
+            out[name]["max_rel_iae_difference"] = float(
+                np.max(np.abs(iae[name][ok] - iae["jaxfc"][ok]) / np.abs(iae["jaxfc"][ok]))
+            )
+    print(json.dumps(out, indent=2))
 
 
 if __name__ == "__main__":

@@ -1,11 +1,19 @@
-"""Where the time of a batched step goes: the batched closed-loop vector field alone, and
-the vehicle's shared frozen-time coefficients, for two autopilots.
+"""Where the time of a batched step goes: the batched closed-loop vector field alone, in
+the two batch layouts, and the vehicle's shared frozen-time coefficients, with the table
+lookup jaxfc uses against ``jnp.interp``.
 
-Prints JSON: vector-field evaluations per second per case at the given batch size, the
-cases x 100 s per second that bounds (Heun: two evaluations per 1 ms step), and the cost
-of one (shared, unbatched) ``LaunchVehicle.coefficients`` evaluation.
+* ``case_first`` / ``case_last``: ns per case per evaluation of the vmapped vector field
+  with the case axis first (``jax.vmap``'s default, what a user gets by vmapping the
+  per-case code) or last (what :func:`jaxfc.simulate.simulate` integrates in);
+* ``shared_coefficients``: one unbatched evaluation of the vehicle's coefficients at a
+  time ``t`` (rigid ``coefficients`` or flexible ``flexible_coefficients``), with
+  :class:`jaxfc.schedule.Schedule`'s fused lookup and with ``jnp.interp`` (a binary-search
+  while loop per table).
 
-    python benchmarks/bench_vector_field.py [--batch 256]
+Closed loops: the default study's base case (flexible vehicle, slosh, bending, wind,
+noise) and the rigid dispersion study's, each with the adaptive PID. Prints JSON.
+
+    python benchmarks/bench_vector_field.py [--batch 512]
 """
 
 import argparse
@@ -19,54 +27,95 @@ import jax.numpy as jnp
 from jaxfc import dispersion as D
 from jaxfc.build import build_closed_loop
 from jaxfc.config import PROJECT_CONFIGS
+from jaxfc.schedule import Schedule
 from jaxfc.simulate import BatchedSystem
 from jaxfc.studies import with_controller
 from jaxfc.study_config import load_study
 
-STEPS = 10_000
+STEPS = 2_000
+REPEATS = 5
 
 
-def timed(fn, *args):
+def best_time(fn, *args):
+    """Minimum wall time over a few calls (after the compiling one)."""
     jax.block_until_ready(fn(*args))
-    t0 = time.perf_counter()
-    jax.block_until_ready(fn(*args))
-    return time.perf_counter() - t0
+    best = float("inf")
+    for _ in range(REPEATS):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def euler(system, meas):
+    """``STEPS`` tiny Euler steps of the batched vector field (the cost of the field)."""
+
+    def step(y, t):
+        d = system.vector_field(t, y, meas)
+        return jax.tree_util.tree_map(lambda a, b: a + 1e-5 * b, y, d), None
+
+    return jax.lax.scan(step, system.init(), 10.0 + jnp.arange(STEPS) * 1e-2)[0]
+
+
+def coefficients(vehicle, flexible):
+    def step(c, t):
+        co = vehicle.flexible_coefficients(t) if flexible else vehicle.coefficients(t)
+        return c + sum(jax.tree_util.tree_leaves(co)), None
+
+    return jax.lax.scan(step, 0.0, 10.0 + jnp.arange(STEPS) * 1e-2)[0]
+
+
+def _interp_lookup(self, x):
+    return jnp.interp(x, self.knots, self.values)
+
+
+def measure(label, study_file, n):
+    _, base, controllers = load_study(PROJECT_CONFIGS / "studies" / study_file)
+    loop = build_closed_loop(with_controller(base, controllers["Adaptive PID"]))
+    spec = D.DispersionSpec(("thrust",), (D.Uniform(-0.1, 0.1),), None)
+    first = BatchedSystem(loop, jnp.linspace(-0.1, 0.1, n)[:, None], spec.apply, n)
+    last = first.case_last()
+    t_first = best_time(eqx.filter_jit(euler), first, jnp.zeros((n, 2)))
+    t_last = best_time(eqx.filter_jit(euler), last, jnp.zeros((2, n)))
+    flexible = base.vehicle.plant == "flexible"
+    vehicle = loop.plant.vehicle
+    t_fused = best_time(eqx.filter_jit(lambda v: coefficients(v, flexible)), vehicle)
+    fused_call = Schedule.__call__
+    Schedule.__call__ = _interp_lookup  # the alternative: jnp.interp's binary search
+    try:
+        t_interp = best_time(eqx.filter_jit(lambda v: coefficients(v, flexible)), vehicle)
+    finally:
+        Schedule.__call__ = fused_call
+    per = lambda t: round(t / (n * STEPS) * 1e9, 1)  # noqa: E731
+    return {
+        "closed_loop": label,
+        "ns_per_case_evaluation": {
+            "case_first": per(t_first),
+            "case_last": per(t_last),
+            "ratio_first_over_last": round(t_first / t_last, 2),
+        },
+        "bound_cases_x_100s_per_s_heun_1ms_case_last": round(n * STEPS / t_last / 200_000, 1),
+        "shared_coefficients_us_per_evaluation": {
+            "schedule_lookup": round(t_fused / STEPS * 1e6, 2),
+            "jnp_interp": round(t_interp / STEPS * 1e6, 2),
+            "ratio_interp_over_schedule": round(t_interp / t_fused, 2),
+        },
+    }
 
 
 def main():
     p = argparse.ArgumentParser()
-    p.add_argument("--batch", type=int, default=256)
+    p.add_argument("--batch", type=int, default=512)
     n = p.parse_args().batch
-    _, base, controllers = load_study(PROJECT_CONFIGS / "studies" / "slv_rigid_dispersion.toml")
-    spec = D.DispersionSpec(("thrust",), (D.Uniform(-0.1, 0.1),), None)
     out = {"batch": n, "devices": [str(d) for d in jax.local_devices()]}
-    for label in ("Gain-scheduled PID", "Adaptive PID"):
-        loop = build_closed_loop(with_controller(base, controllers[label]))
-        system = BatchedSystem(loop, jnp.linspace(-0.1, 0.1, n)[:, None], spec.apply, n)
-        meas = jnp.zeros((n, 2))
-
-        def euler(system):
-            def step(y, t):
-                d = system.vector_field(t, y, meas)
-                return jax.tree_util.tree_map(lambda a, b: a + 1e-4 * b, y, d), None
-
-            return jax.lax.scan(step, system.init(), jnp.arange(STEPS) * 1e-3)[0]
-
-        def coefficients(loop):
-            def step(c, t):
-                co = loop.plant.vehicle.coefficients(t)
-                return c + co.mu_alpha + co.mu_c, None
-
-            return jax.lax.scan(step, 0.0, jnp.arange(STEPS) * 1e-3)[0]
-
-        t_vf = timed(eqx.filter_jit(euler), system)
-        t_co = timed(eqx.filter_jit(coefficients), loop)
-        out[label] = {
-            "vector_field_evals_per_s_per_case_millions": round(n * STEPS / t_vf / 1e6, 2),
-            "bound_cases_x_100s_per_s_heun_1ms": round(n * STEPS / t_vf / 200_000, 1),
-            "ns_per_case_evaluation": round(t_vf / (n * STEPS) * 1e9, 1),
-            "shared_coefficients_us_per_evaluation": round(t_co / STEPS * 1e6, 2),
-        }
+    out["flexible"] = measure(
+        "flexible SLV (slosh, bending) + actuator + sensors + adaptive PID + wind",
+        "default.toml",
+        n,
+    )
+    out["rigid"] = measure(
+        "rigid SLV + actuator + sensors + adaptive PID + wind", "slv_rigid_dispersion.toml", n
+    )
     print(json.dumps(out, indent=2))
 
 

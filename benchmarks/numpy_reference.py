@@ -1,10 +1,12 @@
-"""The alternatives a user would otherwise write, for the benchmarks: the same rigid
-launch-vehicle closed loop (rigid plant with drift, second-order limited actuator,
-sampled-and-held noisy sensors, zero-lag adaptive PID with the quadratic law, synthetic
-wind) as (a) a hand-batched NumPy fixed-step Heun integrator and (b) a per-case SciPy
-``solve_ivp`` loop, one call per autopilot frame. Numbers are read from a built jaxfc
-closed loop, so all three fly the same vehicle; :func:`numpy_batched` reproduces jaxfc's
-IAE to float32 round-off (checked by the benchmark).
+"""The alternatives a user would otherwise write, for the benchmarks: the same
+launch-vehicle closed loop (rigid plant with drift, :class:`Model`, or the flexible plant
+with LOX slosh and the first bending mode sensed through the mode slopes,
+:class:`FlexibleModel`; second-order limited actuator, sampled-and-held noisy sensors,
+zero-lag adaptive PID with the quadratic law, synthetic wind) as (a) a hand-batched NumPy
+fixed-step Heun integrator and (b) a per-case SciPy ``solve_ivp`` loop, one call per
+autopilot frame. Numbers are read from a built jaxfc closed loop, so all fly the same
+vehicle; :func:`numpy_batched` reproduces jaxfc's IAE to float32 round-off (checked by the
+benchmark).
 """
 
 from __future__ import annotations
@@ -143,6 +145,136 @@ class Model:
         y[:, 8:12] = self.k0
         return y
 
+    def sensed(self, t, y):
+        """Attitude and rate at the sensors, ``(N, 2)``."""
+        return y[:, 0:2]
+
+
+class FlexibleModel(Model):
+    """Plain-NumPy copy of a jaxfc closed loop on the flexible plant (eq. 3.16-3.17).
+
+    State ``(N, 15)``: theta, theta_dot, tau, tau_dot, q, q_dot, delta, delta_dot, x_m (3),
+    K (4), x_I, iae.
+    """
+
+    def __init__(self, loop):
+        super().__init__(loop)
+        v = loop.plant.vehicle
+        g = lambda s: (np.asarray(s.knots, float), np.asarray(s.values, float))  # noqa: E731
+        self.slosh = {
+            n: g(getattr(v.slosh, n)) for n in ("mass", "length", "hinge_station", "damping")
+        }
+        self.bend = {
+            n: g(getattr(v.bending, n))
+            for n in (
+                "frequency",
+                "damping",
+                "generalised_mass",
+                "shape_at_gimbal",
+                "slope_at_gimbal",
+                "slope_at_attitude_sensor",
+                "slope_at_rate_sensor",
+            )
+        }
+
+    def flexible(self, t, thrust_factor):
+        mu_a, mu_c, a_x, _, _, vel = self.coefficients(t, thrust_factor)
+        vel, h = self._i("velocity", t), self._i("altitude", t)
+        mach = vel / np.interp(h, *self.sound)
+        q = 0.5 * np.exp(np.interp(h, *self.rho)) * vel**2
+        s = {n: np.interp(t, *kv) for n, kv in self.slosh.items()}
+        b = {n: np.interp(t, *kv) for n, kv in self.bend.items()}
+        tc = thrust_factor * self._i("gimballed_thrust", t)
+        m, inertia, xcg = self._i("mass", t), self._i("pitch_inertia", t), self._i("cg_station", t)
+        arm = xcg - s["hinge_station"]
+        bend_moment = (
+            tc * ((self.x_gimbal - xcg) * b["slope_at_gimbal"] + b["shape_at_gimbal"]) / inertia
+        )
+        return dict(
+            mu_a=mu_a,
+            mu_c=mu_c,
+            a_x=a_x,
+            vel=vel,
+            tc=tc,
+            lift_slope=q * self.area * self._i("normal_force_slope", mach),
+            m0=m - s["mass"],
+            m_p=s["mass"],
+            length=s["length"],
+            arm=arm,
+            w_p=np.sqrt(np.maximum(a_x, 0.0) / s["length"]),
+            z_p=s["damping"],
+            mu_p=s["mass"] * arm * a_x / inertia,
+            bend_moment=bend_moment,
+            stiffness=tc * b["slope_at_gimbal"] * b["shape_at_gimbal"] / b["generalised_mass"],
+            w_b=b["frequency"],
+            z_b=b["damping"],
+            gm=b["generalised_mass"],
+            phi_g=b["shape_at_gimbal"],
+            sig_g=b["slope_at_gimbal"],
+            sig_a=b["slope_at_attitude_sensor"],
+            sig_r=b["slope_at_rate_sensor"],
+        )
+
+    def field(self, t, y, meas, thrust_factor):
+        c = self.flexible(t, thrust_factor)
+        u_c = np.interp(t, *self.cmd)
+        aw = -self.wind_speed(t) / c["vel"]
+        th, rate, tau, tau_d, q, q_d, d, v = (y[:, i] for i in range(8))
+        xm, k, xi = y[:, 8:11], y[:, 11:15], y[:, 15]
+        delta = np.clip(d, -self.lim, self.lim)
+        alpha = th + aw
+        xa = np.stack([meas[:, 0], meas[:, 1], xi], axis=1)
+        phi = np.concatenate([xa, np.full((len(y), 1), u_c)], axis=1)
+        dc = np.sum(k * phi, axis=1)
+        e = xa - xm
+        target = np.clip(dc, -self.lim, self.lim)
+        acc = np.clip(self.wa**2 * (target - d) - 2 * self.za * self.wa * v, -self.alim, self.alim)
+        acc = np.where(((v >= self.rlim) & (acc > 0)) | ((v <= -self.rlim) & (acc < 0)), 0.0, acc)
+        act_rate = np.clip(v, -self.rlim, self.rlim)
+        act_rate = np.where(
+            ((d >= self.lim) & (act_rate > 0)) | ((d <= -self.lim) & (act_rate < 0)), 0.0, act_rate
+        )
+        theta_dd = c["mu_a"] * alpha - c["mu_p"] * tau - c["bend_moment"] * q + c["mu_c"] * delta
+        lateral = (
+            -c["lift_slope"] * alpha
+            + c["tc"] * (delta - c["sig_g"] * q)
+            + c["m_p"] * c["a_x"] * tau
+        ) / c["m0"]
+        tau_dd = ((c["arm"] - c["length"]) * theta_dd - lateral - c["a_x"] * tau) / c[
+            "length"
+        ] - 2.0 * c["z_p"] * c["w_p"] * tau_d
+        q_dd = (
+            -(c["w_b"] ** 2 - c["stiffness"]) * q
+            - 2.0 * c["z_b"] * c["w_b"] * q_d
+            - c["tc"] * c["phi_g"] / c["gm"] * delta
+        )
+        out = np.empty_like(y)
+        out[:, 0], out[:, 1], out[:, 2], out[:, 3] = rate, theta_dd, tau_d, tau_dd
+        out[:, 4], out[:, 5], out[:, 6], out[:, 7] = q_d, q_dd, act_rate, acc
+        out[:, 8:11] = xm @ self.a_m.T + self.b_m * u_c
+        out[:, 11:15] = -self.gamma * phi * (e @ self.pb)[:, None]
+        out[:, 15] = meas[:, 0] - u_c
+        out[:, 16] = np.abs(u_c - th)
+        return out
+
+    def init(self, n):
+        y = np.zeros((n, 17))
+        y[:, 11:15] = self.k0
+        return y
+
+    def sensed(self, t, y):
+        b = {
+            n: np.interp(t, *self.bend[n])
+            for n in ("slope_at_attitude_sensor", "slope_at_rate_sensor")
+        }
+        return np.stack(
+            [
+                y[:, 0] + b["slope_at_attitude_sensor"] * y[:, 4],
+                y[:, 1] + b["slope_at_rate_sensor"] * y[:, 5],
+            ],
+            axis=1,
+        )
+
 
 def numpy_batched(model: Model, thrust_factor, noise, t_final, dt):
     """Hand-batched fixed-step Heun; ``noise`` (N, frames, 2) unit normals. Returns IAE (rad s)."""
@@ -151,13 +283,13 @@ def numpy_batched(model: Model, thrust_factor, noise, t_final, dt):
     steps = int(round(model.period / dt))
     for k in range(int(round(t_final / model.period))):
         t0 = k * model.period
-        meas = y[:, 0:2] + np.array(model.sig) * noise[:, k]
+        meas = model.sensed(t0, y) + np.array(model.sig) * noise[:, k]
         for s in range(steps):
             t = t0 + s * dt
             k1 = model.field(t, y, meas, thrust_factor)
             k2 = model.field(t + dt, y + dt * k1, meas, thrust_factor)
             y = y + 0.5 * dt * (k1 + k2)
-    return y[:, 13]
+    return y[:, -1]
 
 
 def scipy_per_case(model: Model, thrust_factor: float, noise, t_final, dt):
@@ -166,9 +298,9 @@ def scipy_per_case(model: Model, thrust_factor: float, noise, t_final, dt):
     tf = np.array([thrust_factor])
     for k in range(int(round(t_final / model.period))):
         t0 = k * model.period
-        meas = (y[0:2] + np.array(model.sig) * noise[k])[None]
+        meas = model.sensed(t0, y[None]) + np.array(model.sig) * noise[k]
         sol = solve_ivp(
-            lambda t, yy: model.field(t, yy[None], meas, tf)[0],
+            lambda t, yy, meas=meas: model.field(t, yy[None], meas, tf)[0],
             (t0, t0 + model.period),
             y,
             method="RK45",
@@ -177,4 +309,4 @@ def scipy_per_case(model: Model, thrust_factor: float, noise, t_final, dt):
             atol=1e-9,
         )
         y = sol.y[:, -1]
-    return y[13]
+    return y[-1]

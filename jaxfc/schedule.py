@@ -64,7 +64,22 @@ class Schedule(eqx.Module):
     values: Float[Array, " n"]
 
     def __call__(self, x: ArrayLike) -> Float[Array, ""]:
-        return jnp.interp(x, self.knots, self.values)
+        # The value is the sum of the ordinates weighted by the piecewise-linear "hat"
+        # basis functions at x (exactly linear interpolation, clamped at the ends). Written
+        # as a reduction it is computed once and read by every case of a batch: with
+        # ``jnp.interp`` (a binary-search while loop per lookup) or a gather, XLA either
+        # loops or re-does the lookup inside each per-case kernel, which costs more than
+        # the rest of the vector field (``benchmarks/bench_vector_field.py``).
+        k = self.knots
+        x = jnp.clip(jnp.asarray(x, dtype=k.dtype), k[0], k[-1])[..., None]
+        gap = k[1:] - k[:-1]
+        ones = jnp.ones(1, k.dtype)
+        d = x - k  # offset from each knot; the hat of knot j spans its two segments
+        h = jnp.where(d < 0, jnp.concatenate([ones, gap]), jnp.concatenate([gap, ones]))
+        weights = jnp.clip(1.0 - jnp.abs(d) / h, 0.0, 1.0)  # x.shape + (n,)
+        trailing = self.values.ndim - 1
+        weights = weights.reshape(weights.shape + (1,) * trailing)
+        return jnp.sum(weights * self.values, axis=weights.ndim - 1 - trailing)
 
     @classmethod
     def from_table(cls, name: str, knots, values) -> Schedule:

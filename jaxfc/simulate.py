@@ -18,6 +18,7 @@ lets a batch of cases run as one vectorised solve.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from typing import Any
 
@@ -50,7 +51,8 @@ class SimulationResult(eqx.Module):
         fail_time: time (s) of the first failure, ``nan`` if none.
         history: name -> per-frame samples (``"t"`` included), or ``None``.
         final_state: the system's state at ``t_final`` (frozen at a failure), for parts
-            that accumulate their own integrals (e.g. the tuning surrogates).
+            that accumulate their own integrals (e.g. the tuning surrogates); case-first
+            for a batch.
     """
 
     metrics: dict[str, Array]
@@ -101,11 +103,34 @@ def simulate(
             so ``jax.grad`` stores only the per-frame carry, not every step's residuals:
             memory bounded for long flights at the price of one more forward pass.
 
-    Jit it with the static arguments marked, or call :func:`make_simulator`.
+    Jit it with ``t_final``, ``dt``, ``solver`` and ``save_history`` static.
     """
     num_frames, steps = frame_counts(t_final, dt, system.sample_period)
     frame = system.sample_period
+    batch = system.batch_shape if isinstance(system, BatchedSystem) else ()
+    if batch == (1,):
+        # XLA compiles a batch of one as scalar code, which may round differently in the
+        # last bit from the vector code of any larger batch: fly two copies, so that a
+        # case run alone is bit for bit the same case in a chunk.
+        twice = dataclasses.replace(
+            system,
+            params=jax.tree_util.tree_map(lambda a: jnp.concatenate([a, a]), system.params),
+            size=2,
+        )
+        r = simulate(
+            twice, jnp.concatenate([key, key]), t_final, dt, solver, save_history, checkpoint_frames
+        )
+        hist = r.history
+        if hist is not None:
+            hist = {k: v if k == "t" else v[:1] for k, v in hist.items()}
+        first = lambda tree: jax.tree_util.tree_map(lambda a: a[:1], tree)  # noqa: E731
+        return SimulationResult(
+            first(r.metrics), r.status[:1], r.fail_time[:1], hist, first(r.final_state)
+        )
+    if batch:
+        system = system.case_last()  # inside the solve a batch is laid out case-last
     noise = system.sample_noise(key, num_frames)
+    frames = jnp.arange(num_frames, dtype=jnp.result_type(float))
     term = diffrax.ODETerm(lambda t, y, args: system.vector_field(t, y, args))
     ode_solver = SOLVERS[solver]()
 
@@ -141,10 +166,9 @@ def simulate(
         ok = status == 0
         failing = ok & (new_status != 0)
         keep = ok & ~failing
-        y_next = jax.tree_util.tree_map(
-            lambda new, old: jnp.where(_lead(keep, new), new, old), y_end, y
-        )
-        peaks = jnp.where(_lead(keep, peaks), jnp.maximum(peaks, step_peaks), peaks)
+        # Case-last layout: the (batch-shaped) mask broadcasts against every leaf.
+        y_next = jax.tree_util.tree_map(lambda new, old: jnp.where(keep, new, old), y_end, y)
+        peaks = jnp.where(keep, jnp.maximum(peaks, step_peaks), peaks)
         status = jnp.where(failing, new_status, status)
         fail_time = jnp.where(failing, t0 + frame, fail_time)
         out = None
@@ -156,25 +180,21 @@ def simulate(
     if checkpoint_frames:
         one_frame = jax.checkpoint(one_frame)
     y0 = system.init()
-    batch = system.batch_shape if isinstance(system, BatchedSystem) else ()
     carry0 = (
         y0,
-        jnp.zeros((*batch, len(PEAK_METRICS))),
+        jnp.zeros((len(PEAK_METRICS), *batch)),
         jnp.zeros(batch, jnp.int32),
         jnp.full(batch, jnp.nan),
     )
-    frames = jnp.arange(num_frames, dtype=jnp.result_type(float))
     (y_final, peaks, status, fail_time), history = jax.lax.scan(one_frame, carry0, (frames, noise))
-    metrics = {name: y_final["metrics"][..., i] for i, name in enumerate(INTEGRAL_METRICS)}
-    metrics.update({name: peaks[..., i] for i, name in enumerate(PEAK_METRICS)})
-    if history is not None and batch:
-        history = {k: jnp.moveaxis(v, 0, 1) if v.ndim > 1 else v for k, v in history.items()}
+    metrics = {name: y_final["metrics"][i] for i, name in enumerate(INTEGRAL_METRICS)}
+    metrics.update({name: peaks[i] for i, name in enumerate(PEAK_METRICS)})
+    if batch:
+        # Back to case-first: (frames, ..., case) -> (case, frames, ...); "t" is per frame.
+        if history is not None:
+            history = {k: v if k == "t" else jnp.moveaxis(v, -1, 0) for k, v in history.items()}
+        y_final = jax.tree_util.tree_map(lambda a: jnp.moveaxis(a, -1, 0), y_final)
     return SimulationResult(metrics, status, fail_time, history, y_final)
-
-
-def _lead(mask, leaf):
-    """``mask`` (batch shape) broadcast against ``leaf`` (batch shape + trailing dims)."""
-    return jnp.reshape(mask, mask.shape + (1,) * (leaf.ndim - mask.ndim))
 
 
 class BatchedSystem(eqx.Module):
@@ -192,12 +212,20 @@ class BatchedSystem(eqx.Module):
     *inside* it, rather than ``vmap`` around the whole solve (which batches the solver's
     bookkeeping too). The ``key`` given to :func:`simulate` is then an array of per-case
     keys.
+
+    States, measurements, noise and outputs carry the case on ``case_axis``: first by
+    default, last in :meth:`case_last`, the layout :func:`simulate` integrates in. Case-last,
+    each state component of all cases is one contiguous row that the per-case code reads
+    and writes as a whole vector; case-first, every component is a strided column and XLA
+    adds copies and gathers (``benchmarks/bench_vector_field.py`` measures both).
+    Parameters and keys are always case-first.
     """
 
     base: Any
     params: Any
     apply: Callable = eqx.field(static=True)
     size: int = eqx.field(static=True)
+    case_axis: int = eqx.field(static=True, default=0)
 
     @classmethod
     def stacked(cls, loops: list) -> BatchedSystem:
@@ -211,19 +239,34 @@ class BatchedSystem(eqx.Module):
     def batch_shape(self) -> tuple[int, ...]:
         return (self.size,)
 
+    def case_last(self) -> BatchedSystem:
+        """The same batch with states, measurements, noise and outputs case-last."""
+        return dataclasses.replace(self, case_axis=-1)
+
     @property
     def sample_period(self) -> float:
         return self.base.sample_period
 
     def _map(self, fn, *batched):
-        return jax.vmap(lambda p, *a: fn(self.apply(self.base, p), *a))(self.params, *batched)
+        # Parameters (and keys) are always case-first; states and outputs on case_axis.
+        ax = self.case_axis
+        return jax.vmap(
+            lambda p, *a: fn(self.apply(self.base, p), *a),
+            in_axes=(0,) + (ax,) * len(batched),
+            out_axes=ax,
+        )(self.params, *batched)
 
     def init(self):
         return self._map(lambda c: c.init())
 
     def sample_noise(self, keys, num_frames: int):
-        noise = self._map(lambda c, k: c.sample_noise(k, num_frames), keys)
-        return jnp.moveaxis(noise, 0, 1)  # frames first, for the scan
+        """Per-case noise, frames first (for the scan): ``(frames, case, ...)`` or, case-last,
+        ``(frames, ..., case)``."""
+        noise = jax.vmap(
+            lambda p, k: self.apply(self.base, p).sample_noise(k, num_frames),
+            out_axes=self.case_axis,
+        )(self.params, keys)
+        return noise if self.case_axis == -1 else jnp.moveaxis(noise, 0, 1)
 
     def measure(self, t, y, noise):
         return self._map(lambda c, y, n: c.measure(t, y, n), y, noise)
