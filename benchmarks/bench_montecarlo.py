@@ -51,7 +51,10 @@ from jaxfc.simulate import BatchedSystem, frame_counts  # noqa: E402
 from jaxfc.studies import with_controller  # noqa: E402
 from jaxfc.study_config import load_study  # noqa: E402
 
-STUDIES = {"flexible": "default.toml", "rigid": "slv_rigid_dispersion.toml"}
+STUDIES = {  # study file, the adaptive PID of its controller set
+    "flexible": ("default.toml", "Adaptive PID, quadratic"),
+    "rigid": ("slv_rigid_dispersion.toml", "Adaptive PID"),
+}
 BIG_CHUNK = 1024  # cases per compiled chunk for the N = 4096 figure
 
 
@@ -74,11 +77,18 @@ def throughput(cfg, spec, n_total, chunk):
 
 
 def measure(name: str, quick: bool) -> dict:
-    study, base, controllers = load_study(PROJECT_CONFIGS / "studies" / STUDIES[name])
-    cfg = with_controller(base, controllers["Adaptive PID"], save_history=False)
+    study_file, label = STUDIES[name]
+    study, base, controllers = load_study(PROJECT_CONFIGS / "studies" / study_file)
+    cfg = with_controller(base, controllers[label], save_history=False)
     spec = D.DispersionSpec(("thrust",), (D.Uniform(-0.1, 0.1),), None)
     dt, tf = cfg.run.dt_s, cfg.run.t_final_s
-    out = {"study": STUDIES[name], "plant": cfg.vehicle.plant, "t_final_s": tf, "dt_s": dt}
+    out = {
+        "study": study_file,
+        "controller": label,
+        "plant": cfg.vehicle.plant,
+        "t_final_s": tf,
+        "dt_s": dt,
+    }
 
     runner, compile_s, rate, _ = throughput(cfg, spec, 256, 256)
     out["jaxfc"] = {"compile_s": round(compile_s, 2), "cases_per_s_N256": round(rate, 1)}
@@ -93,7 +103,8 @@ def measure(name: str, quick: bool) -> dict:
         )
         if name == "flexible":
             ekf = cfg.to_dict()
-            ekf["estimator"] = {"kind": "ekf"}
+            ekf["estimator"] = {"kind": "ekf"}  # the EKF instead of the sensor blend
+            ekf["filter"] = {"kind": "none"}
             ekf_cfg = parse_config(ekf, source="flexible+ekf")
             _, c_ekf, rate_ekf, total_ekf = throughput(ekf_cfg, spec, 4096, BIG_CHUNK)
             out["jaxfc_with_ekf"] = {
@@ -131,7 +142,7 @@ def measure(name: str, quick: bool) -> dict:
 
     # Same dynamics: jaxfc's IAE over the NumPy horizon equals the NumPy integrator's.
     short = ChunkRunner(
-        with_controller(cfg, controllers["Adaptive PID"], t_final_s=h_np, save_history=False),
+        with_controller(cfg, controllers[label], t_final_s=h_np, save_history=False),
         spec,
         8,
         0,

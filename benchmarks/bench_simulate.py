@@ -84,7 +84,7 @@ def main():
     a = p.parse_args()
     study, base, controllers = load_study(PROJECT_CONFIGS / "studies" / "default.toml")
     cfg = with_controller(
-        base, controllers["Adaptive PID"], save_history=False, t_final_s=a.t_final
+        base, controllers["Adaptive PID, quadratic"], save_history=False, t_final_s=a.t_final
     )
     spec = D.DispersionSpec(("thrust",), (D.Uniform(-0.1, 0.1),), None)
     n, dt, tf = a.batch, cfg.run.dt_s, cfg.run.t_final_s
@@ -104,7 +104,7 @@ def main():
         "hand_scan": lambda lp, v, k: hand_scan(batched(lp, v), k, tf, dt),
     }
     out = {
-        "closed_loop": "flexible SLV (slosh, bending) + actuator + sensors + adaptive PID + wind",
+        "closed_loop": "flexible SLV, sensor blend, actuator, adaptive PID, wind",
         "batch": n,
         "t_final_s": tf,
         "dt_s": dt,

@@ -69,9 +69,9 @@ def _interp_lookup(self, x):
     return jnp.interp(x, self.knots, self.values)
 
 
-def measure(label, study_file, n):
+def measure(label, study_file, controller, n):
     _, base, controllers = load_study(PROJECT_CONFIGS / "studies" / study_file)
-    loop = build_closed_loop(with_controller(base, controllers["Adaptive PID"]))
+    loop = build_closed_loop(with_controller(base, controllers[controller]))
     spec = D.DispersionSpec(("thrust",), (D.Uniform(-0.1, 0.1),), None)
     first = BatchedSystem(loop, jnp.linspace(-0.1, 0.1, n)[:, None], spec.apply, n)
     last = first.case_last()
@@ -109,12 +109,16 @@ def main():
     n = p.parse_args().batch
     out = {"batch": n, "devices": [str(d) for d in jax.local_devices()]}
     out["flexible"] = measure(
-        "flexible SLV (slosh, bending) + actuator + sensors + adaptive PID + wind",
+        "flexible SLV, sensor blend, actuator, adaptive PID, wind",
         "default.toml",
+        "Adaptive PID, quadratic",
         n,
     )
     out["rigid"] = measure(
-        "rigid SLV + actuator + sensors + adaptive PID + wind", "slv_rigid_dispersion.toml", n
+        "rigid SLV + actuator + sensors + adaptive PID + wind",
+        "slv_rigid_dispersion.toml",
+        "Adaptive PID",
+        n,
     )
     print(json.dumps(out, indent=2))
 

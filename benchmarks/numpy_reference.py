@@ -80,6 +80,7 @@ class Model:
             )
         )
         self.sig = (float(loop.sensors.attitude_noise_std), float(loop.sensors.rate_noise_std))
+        self.iae_index = 13
         self.period = loop.sample_period
 
     def _i(self, name, x):
@@ -153,8 +154,9 @@ class Model:
 class FlexibleModel(Model):
     """Plain-NumPy copy of a jaxfc closed loop on the flexible plant (eq. 3.16-3.17).
 
-    State ``(N, 15)``: theta, theta_dot, tau, tau_dot, q, q_dot, delta, delta_dot, x_m (3),
-    K (4), x_I, iae.
+    State ``(N, 20)``: theta, theta_dot, tau, tau_dot, q, q_dot, delta, delta_dot, x_m (3),
+    K (4), x_I, iae, and the slope-blending sensor filter's three states (zero and unused
+    without a filter).
     """
 
     def __init__(self, loop):
@@ -176,6 +178,20 @@ class FlexibleModel(Model):
                 "slope_at_rate_sensor",
             )
         }
+        self.iae_index = 16
+        f = loop.sensor_filter
+        self.filter = None if f is None else (g(f.blend), float(f.rate_lag), float(f.crossover))
+
+    def seen(self, t, y, meas):
+        """What the autopilot sees (``(N, 2)``) and the filter states' derivative."""
+        if self.filter is None:
+            return meas, np.zeros((len(y), 3))
+        blend, tau, eps = self.filter
+        a = np.interp(t, *blend)
+        x1, x2, x3 = y[:, 17], y[:, 18], y[:, 19]
+        y1, y2 = meas[:, 0], meas[:, 1]
+        seen = np.stack([a * y1 + (1 - a) * x3, a * (y1 - x1) / tau + (1 - a) * x2], axis=1)
+        return seen, np.stack([(y1 - x1) / tau, (y2 - x2) / tau, y2 + eps * (y1 - x3)], axis=1)
 
     def flexible(self, t, thrust_factor):
         mu_a, mu_c, a_x, _, _, vel = self.coefficients(t, thrust_factor)
@@ -221,6 +237,7 @@ class FlexibleModel(Model):
         aw = -self.wind_speed(t) / c["vel"]
         th, rate, tau, tau_d, q, q_d, d, v = (y[:, i] for i in range(8))
         xm, k, xi = y[:, 8:11], y[:, 11:15], y[:, 15]
+        meas, filter_dot = self.seen(t, y, meas)
         delta = np.clip(d, -self.lim, self.lim)
         alpha = th + aw
         xa = np.stack([meas[:, 0], meas[:, 1], xi], axis=1)
@@ -255,10 +272,11 @@ class FlexibleModel(Model):
         out[:, 11:15] = -self.gamma * phi * (e @ self.pb)[:, None]
         out[:, 15] = meas[:, 0] - u_c
         out[:, 16] = np.abs(u_c - th)
+        out[:, 17:20] = filter_dot
         return out
 
     def init(self, n):
-        y = np.zeros((n, 17))
+        y = np.zeros((n, 20))
         y[:, 11:15] = self.k0
         return y
 
@@ -289,7 +307,7 @@ def numpy_batched(model: Model, thrust_factor, noise, t_final, dt):
             k1 = model.field(t, y, meas, thrust_factor)
             k2 = model.field(t + dt, y + dt * k1, meas, thrust_factor)
             y = y + 0.5 * dt * (k1 + k2)
-    return y[:, -1]
+    return y[:, model.iae_index]
 
 
 def scipy_per_case(model: Model, thrust_factor: float, noise, t_final, dt):
@@ -309,4 +327,4 @@ def scipy_per_case(model: Model, thrust_factor: float, noise, t_final, dt):
             atol=1e-9,
         )
         y = sol.y[:, -1]
-    return y[-1]
+    return y[model.iae_index]

@@ -14,7 +14,7 @@ from jaxfc.study_config import build_spec, load_study
 CONTINUOUS = ("iae", "control_effort", "peak_deflection", "peak_alpha", "peak_attitude_error")
 
 
-@pytest.mark.parametrize("controller", ["Adaptive PID", "Gain-scheduled PID"])
+@pytest.mark.parametrize("controller", ["Adaptive PID, quadratic", "Gain-scheduled PID"])
 def test_default_study_step_changes_no_metric_by_one_percent(controller):
     study, base, controllers = load_study(PROJECT_CONFIGS / "studies" / "default.toml")
     spec = build_spec(study)
