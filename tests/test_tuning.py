@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from jaxfc.analysis import loop_margins, loop_matrices
-from jaxfc.build import build_closed_loop
+from jaxfc.build import build_closed_loop, load_vehicle_cached
 from jaxfc.config import load_config
 from jaxfc.metrics import INTEGRAL_METRICS, PEAK_METRICS
 from jaxfc.simulate import SimulationResult
@@ -31,10 +31,15 @@ RUNS = ROOT / "configs" / "runs"
 
 
 def _float64_problem(run, overrides, names):
-    """A compiled gradient (and forward evaluation) of a two-case objective in float64."""
+    """A compiled gradient (and forward evaluation) of a two-case objective in float64.
+
+    The vehicle cache is cleared before (so the tables load in float64) and after (so no
+    float64 vehicle is left for the float32 tests)."""
     with jax.enable_x64(True):
         cfg = load_config(RUNS / run, overrides)
+        load_vehicle_cached.cache_clear()
         loop = build_closed_loop(cfg)
+        load_vehicle_cached.cache_clear()
         space = ParameterSpace.unbounded(names)
         objective = Objective({"iae": 1.0, "control_effort": 0.01, "time_on_rate_limit": 0.1})
         problem = TuningProblem(
