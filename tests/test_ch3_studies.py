@@ -1,4 +1,4 @@
-"""The chapter-3 study helpers: perturbation corners (symmetric and one-sided), the batched
+"""The chapter-3 study functions: perturbation corners (symmetric and one-sided), the batched
 nominal-plus-corners solve against direct single runs, the worst-case rule, and the
 vectorised threshold search behind the robustness limit (thesis section 3.5.3)."""
 
