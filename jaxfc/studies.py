@@ -2,7 +2,10 @@
 
 A study takes a base run config and a set of controller sections, flies each controller
 on the same case, and writes a thesis-style table (markdown + CSV) and overlaid figures.
-Perturbation corners are flown as one vmapped batch per controller.
+Perturbation corners are flown as one vmapped batch per controller
+(:func:`fly_perturbed`, :func:`nominal_and_corners`; a corner range is a magnitude or a
+``(low, high)`` pair), and the largest perturbation a controller tolerates is found by a
+batched grid then bisection (:func:`find_threshold`, thesis section 3.5.3).
 """
 
 from __future__ import annotations
