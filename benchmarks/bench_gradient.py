@@ -2,8 +2,8 @@
 
 The objective is the mean IAE of a batch of dispersed cases of the default study (the
 flexible launch vehicle with slosh and bending, guidance command through shears and
-gust, the chapter-2 adaptive PID, 100 s at the default 1 ms Heun step, the default
-study's dispersions), as a function of the reference bandwidth and the four adaptation
+gust, the study's first adaptive autopilot, 100 s at the study's step, the default
+study's dispersions), as a function of the reference bandwidth and the adaptation
 rates: exactly the objective ``jaxfc tune`` compiles (:class:`jaxfc.tuning.TuningProblem`).
 Times the compiled forward evaluation and the compiled ``value_and_grad`` (best of
 ``--repeats``, after compilation), and reports the process's peak resident memory and
@@ -57,7 +57,10 @@ def main() -> None:
     from jaxfc.build import build_closed_loop
     from jaxfc.studies import with_controller
 
-    cfg = with_controller(base, controllers["Adaptive PID"], save_history=False)
+    label, section = next(
+        (k, v) for k, v in controllers.items() if v["kind"].startswith("adaptive")
+    )
+    cfg = with_controller(base, section, save_history=False)
     loop = build_closed_loop(cfg)
     space = ParameterSpace.unbounded(("omega", "gamma"))
     cases = dispersed_cases(S.build_spec(study), study.study.seed, a.cases)
@@ -95,6 +98,7 @@ def main() -> None:
             "output_gb": stats.output_size_in_bytes / 1e9,
         }
     out = {
+        "controller": label,
         "cases": a.cases,
         "t_final_s": cfg.run.t_final_s,
         "dt_s": cfg.run.dt_s,
