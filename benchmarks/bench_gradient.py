@@ -9,7 +9,7 @@ Times the compiled forward evaluation and the compiled ``value_and_grad`` (best 
 ``--repeats``, after compilation), and reports the process's peak resident memory and
 XLA's own account of the compiled gradient's working memory.
 
-    python benchmarks/bench_gradient.py [--cases 256] [--t-final 100] [--checkpoint-frames]
+    python benchmarks/bench_gradient.py [--cases 256] [--t-final 100] [--no-checkpoint-frames]
         [--xla-memory]
 
 Prints JSON.
@@ -47,7 +47,9 @@ def main() -> None:
     p.add_argument("--t-final", type=float, default=100.0)
     p.add_argument("--repeats", type=int, default=1)
     p.add_argument(
-        "--checkpoint-frames", action="store_true", help="rematerialise every frame in reverse mode"
+        "--no-checkpoint-frames",
+        action="store_true",
+        help="store every frame's residuals instead of rematerialising them (the default)",
     )
     p.add_argument("--xla-memory", action="store_true", help="also report XLA's memory analysis")
     a = p.parse_args()
@@ -72,7 +74,7 @@ def main() -> None:
         cfg.run.t_final_s,
         cfg.run.dt_s,
         cfg.run.solver,
-        checkpoint_frames=a.checkpoint_frames,
+        checkpoint_frames=not a.no_checkpoint_frames,
     )
     z = space.initial(loop)
     args = (z, loop, cases.names, cases.values, cases.keys, problem.crossings(z))
@@ -104,7 +106,7 @@ def main() -> None:
         "dt_s": cfg.run.dt_s,
         "solver": cfg.run.solver,
         "plant": cfg.vehicle.plant,
-        "checkpoint_frames": a.checkpoint_frames,
+        "checkpoint_frames": not a.no_checkpoint_frames,
         "objective_mean_iae_deg_s": float(value),
         "diverged_fraction": float(aux["diverged"]),
         "gradient": {k: [float(x) for x in jax.numpy.ravel(v)] for k, v in grad.items()},
