@@ -64,7 +64,8 @@ def hand_scan_batch(loop, values, keys, apply, t_final, dt):
 
 
 def throughput(cfg, spec, n_total, chunk):
-    """(compile s, cases/s over n_total cases in chunks, compiles) of jaxfc's chunk runner."""
+    """(runner, compile s, cases/s over n_total cases in chunks, seconds) of jaxfc's
+    chunk runner; compile = first call minus a second call of the same size."""
     runner = ChunkRunner(cfg, spec, chunk, seed=0)
     t0 = time.perf_counter()
     runner.run(np.arange(chunk))
@@ -72,8 +73,10 @@ def throughput(cfg, spec, n_total, chunk):
     t0 = time.perf_counter()
     for j in range(n_total // chunk):
         runner.run(np.arange(chunk * (j + 1), chunk * (j + 2)))
+        if j == 0:
+            second = time.perf_counter() - t0
     total = time.perf_counter() - t0
-    return runner, first - total * chunk / n_total, n_total / total, total
+    return runner, first - second, n_total / total, total
 
 
 def measure(name: str, quick: bool) -> dict:
@@ -103,7 +106,11 @@ def measure(name: str, quick: bool) -> dict:
         )
         if name == "flexible":
             ekf = cfg.to_dict()
-            ekf["estimator"] = {"kind": "ekf"}  # the EKF instead of the sensor blend
+            ekf["estimator"] = {  # the EKF instead of the sensor blend (as tests/test_ekf_loop.py)
+                "kind": "ekf",
+                "process_noise_si": [0.0, 0.002, 0.0, 0.002, 0.0, 0.02],
+                "initial_std_si": [0.001] * 6,
+            }
             ekf["filter"] = {"kind": "none"}
             ekf_cfg = parse_config(ekf, source="flexible+ekf")
             _, c_ekf, rate_ekf, total_ekf = throughput(ekf_cfg, spec, 4096, BIG_CHUNK)
