@@ -112,6 +112,20 @@ class Model:
         shear = np.sum(ds * np.clip((t - s0) / (s1 - s0), 0, 1))
         return shear + 0.5 * ga * (1 - np.cos(2 * np.pi * np.clip((t - g0) / gd, 0, 1)))
 
+    def autopilot(self, meas, xm, xi, u_c):
+        """Regressor ``[theta_m, rate_m, x_I, u_c]`` and tracking error of the adaptive PID."""
+        xa = np.stack([meas[:, 0], meas[:, 1], xi], axis=1)
+        return np.concatenate([xa, np.full((len(xa), 1), u_c)], axis=1), xa - xm
+
+    def actuator(self, d, v, dc):
+        """Deflection, rate and acceleration of the limited second-order actuator."""
+        target = np.clip(dc, -self.lim, self.lim)
+        acc = np.clip(self.wa**2 * (target - d) - 2 * self.za * self.wa * v, -self.alim, self.alim)
+        acc = np.where(((v >= self.rlim) & (acc > 0)) | ((v <= -self.rlim) & (acc < 0)), 0.0, acc)
+        rate = np.clip(v, -self.rlim, self.rlim)
+        rate = np.where(((d >= self.lim) & (rate > 0)) | ((d <= -self.lim) & (rate < 0)), 0.0, rate)
+        return np.clip(d, -self.lim, self.lim), rate, acc
+
     def field(self, t, y, meas, thrust_factor):
         """Batched derivative. ``y`` (N, 14): theta, q, zdot, d, v, xm(3), K(4), x_I, iae."""
         mu_a, mu_c, tda, la, ca, vel = self.coefficients(t, thrust_factor)
@@ -119,17 +133,9 @@ class Model:
         aw = -self.wind_speed(t) / vel
         th, q, zd, d, v = (y[:, i] for i in range(5))
         xm, k, xi = y[:, 5:8], y[:, 8:12], y[:, 12]
-        delta = np.clip(d, -self.lim, self.lim)
         alpha = th + zd / vel + aw
-        xa = np.stack([meas[:, 0], meas[:, 1], xi], axis=1)
-        phi = np.concatenate([xa, np.full((len(y), 1), u_c)], axis=1)
-        dc = np.sum(k * phi, axis=1)
-        e = xa - xm
-        target = np.clip(dc, -self.lim, self.lim)
-        acc = np.clip(self.wa**2 * (target - d) - 2 * self.za * self.wa * v, -self.alim, self.alim)
-        acc = np.where(((v >= self.rlim) & (acc > 0)) | ((v <= -self.rlim) & (acc < 0)), 0.0, acc)
-        rate = np.clip(v, -self.rlim, self.rlim)
-        rate = np.where(((d >= self.lim) & (rate > 0)) | ((d <= -self.lim) & (rate < 0)), 0.0, rate)
+        phi, e = self.autopilot(meas, xm, xi, u_c)
+        delta, rate, acc = self.actuator(d, v, np.sum(k * phi, axis=1))
         out = np.empty_like(y)
         out[:, 0] = q
         out[:, 1] = mu_a * alpha + mu_c * delta
@@ -238,19 +244,9 @@ class FlexibleModel(Model):
         th, rate, tau, tau_d, q, q_d, d, v = (y[:, i] for i in range(8))
         xm, k, xi = y[:, 8:11], y[:, 11:15], y[:, 15]
         meas, filter_dot = self.seen(t, y, meas)
-        delta = np.clip(d, -self.lim, self.lim)
         alpha = th + aw
-        xa = np.stack([meas[:, 0], meas[:, 1], xi], axis=1)
-        phi = np.concatenate([xa, np.full((len(y), 1), u_c)], axis=1)
-        dc = np.sum(k * phi, axis=1)
-        e = xa - xm
-        target = np.clip(dc, -self.lim, self.lim)
-        acc = np.clip(self.wa**2 * (target - d) - 2 * self.za * self.wa * v, -self.alim, self.alim)
-        acc = np.where(((v >= self.rlim) & (acc > 0)) | ((v <= -self.rlim) & (acc < 0)), 0.0, acc)
-        act_rate = np.clip(v, -self.rlim, self.rlim)
-        act_rate = np.where(
-            ((d >= self.lim) & (act_rate > 0)) | ((d <= -self.lim) & (act_rate < 0)), 0.0, act_rate
-        )
+        phi, e = self.autopilot(meas, xm, xi, u_c)
+        delta, act_rate, acc = self.actuator(d, v, np.sum(k * phi, axis=1))
         theta_dd = c["mu_a"] * alpha - c["mu_p"] * tau - c["bend_moment"] * q + c["mu_c"] * delta
         lateral = (
             -c["lift_slope"] * alpha

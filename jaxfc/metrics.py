@@ -32,7 +32,7 @@ PEAK_METRICS = ("peak_deflection", "peak_alpha", "peak_deflection_rate", "peak_a
 # A deflection within this fraction of its limit counts as "on the limit".
 LIMIT_TOLERANCE = 1e-3
 
-_ANGLE_METRICS = {
+ANGLE_METRICS = {
     "iae",
     "control_effort",
     "peak_deflection",
@@ -76,5 +76,5 @@ def to_report_units(metrics: dict) -> dict:
     out = {}
     for name, value in metrics.items():
         value = np.asarray(value)
-        out[name] = np.degrees(value) if name in _ANGLE_METRICS else value
+        out[name] = np.degrees(value) if name in ANGLE_METRICS else value
     return out

@@ -16,6 +16,7 @@ failed or interrupted run leaves no partial folder behind.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import platform
@@ -83,6 +84,23 @@ def summarise(result: SimulationResult) -> dict:
     return m
 
 
+@contextlib.contextmanager
+def atomic_folder(final: Path):
+    """Yield a fresh temporary folder beside ``final``; when the block completes it replaces
+    ``final`` by a rename, and on any error it is removed, so nothing half-written is left."""
+    final = Path(final)
+    final.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}-", dir=final.parent))
+    try:
+        yield tmp
+        if final.exists():
+            shutil.rmtree(final)
+        tmp.rename(final)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
 def write_run_folder(
     out_root: Path, cfg: C.RunConfig, result: SimulationResult, info: dict, figures=None
 ) -> Path:
@@ -91,8 +109,7 @@ def write_run_folder(
     out_root.mkdir(parents=True, exist_ok=True)
     digest = C.config_hash(cfg)
     final = out_root / f"{cfg.run.name}-{digest}"
-    tmp = Path(tempfile.mkdtemp(prefix=f".{cfg.run.name}-", dir=out_root))
-    try:
+    with atomic_folder(final) as tmp:
         (tmp / "config.toml").write_text(tomli_w.dumps(cfg.to_dict()))
         summary = summarise(result)
         run_info = {"config_hash": digest, "seed": cfg.run.seed, "versions": package_versions()}
@@ -112,12 +129,6 @@ def write_run_folder(
             if figures is not None:
                 (tmp / "figures").mkdir()
                 figures(result, tmp / "figures")
-        if final.exists():
-            shutil.rmtree(final)
-        tmp.rename(final)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return final
 
 

@@ -45,7 +45,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..analysis import loop_margins, loop_matrices
-from ..metrics import UNITS
+from ..metrics import ANGLE_METRICS, UNITS
 from ..simulate import BatchedSystem, simulate
 
 __all__ = [
@@ -78,16 +78,7 @@ _SMOOTH = {
     "time_on_position_limit": "smooth_time_on_position_limit",
     "time_on_rate_limit": "smooth_time_on_rate_limit",
 }
-_ANGLE_TERMS = {
-    "iae",
-    "control_effort",
-    "peak_deflection",
-    "peak_alpha",
-    "peak_deflection_rate",
-    "peak_attitude_error",
-    "position_limit_excess",
-    "rate_limit_excess",
-}
+_ANGLE_TERMS = ANGLE_METRICS | {"position_limit_excess", "rate_limit_excess"}
 
 
 class SurrogateLoop(eqx.Module):

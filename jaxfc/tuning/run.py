@@ -31,8 +31,6 @@ from __future__ import annotations
 import csv
 import hashlib
 import json
-import shutil
-import tempfile
 import time
 from pathlib import Path
 
@@ -44,7 +42,7 @@ from tqdm import tqdm
 from .. import config as C
 from .. import study_config as S
 from ..build import build_closed_loop
-from ..runner import package_versions
+from ..runner import atomic_folder, package_versions
 from ..tune_config import TuneConfig, load_tuning
 from .objective import MARGIN_KEYS, TERMS, MarginRequirement, Objective
 from .optimise import nelder_mead, optimise, random_search
@@ -281,8 +279,7 @@ def _study_toml(cfg: TuneConfig, study: S.StudyConfig) -> dict:
 def _write_folder(out_root, cfg, base, study, tuned, info, rows, report) -> Path:
     out_root.mkdir(parents=True, exist_ok=True)
     final = out_root / cfg.tuning.name
-    tmp = Path(tempfile.mkdtemp(prefix=f".{cfg.tuning.name}-", dir=out_root))
-    try:
+    with atomic_folder(final) as tmp:
         (tmp / "tuned.toml").write_text(tomli_w.dumps(_portable(tuned.to_dict())))
         (tmp / "study.toml").write_text(tomli_w.dumps(_study_toml(cfg, study)))
         (tmp / "tuning.json").write_text(json.dumps(info, indent=2))
@@ -297,10 +294,4 @@ def _write_folder(out_root, cfg, base, study, tuned, info, rows, report) -> Path
             )
         (tmp / "figures").mkdir()
         report(tmp, info, rows)
-        if final.exists():
-            shutil.rmtree(final)
-        tmp.rename(final)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return final
