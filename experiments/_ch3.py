@@ -10,20 +10,11 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from _cli import ROOT  # noqa: E402
 
+from jaxfc.studies import SECTION_3_5_2_RANGES  # noqa: E402
+
 CONTROLLERS = ROOT / "configs" / "controllers" / "chapter3.toml"
 
-# Section 3.5.2: thrust +-10 %, aerodynamic coefficients +-30 %, slosh and bending frequency
-# +-15 %, mode shape +100 % or reversed (the sensed slopes: -2 gives the factor -1, see
-# jaxfc.vehicles.perturb), mass and inertia +-15 %: 2^7 = 128 corners.
-RANGES = {
-    "thrust": 0.10,
-    "aero": 0.30,
-    "slosh_frequency": 0.15,
-    "bending_frequency": 0.15,
-    "sensor_slope": (-2.0, 1.0),
-    "mass": 0.15,
-    "inertia": 0.15,
-}
+RANGES = SECTION_3_5_2_RANGES  # the 128 corners of section 3.5.2
 
 # Signal name -> (axis label, SI history -> plotted values).
 PANELS = {

@@ -27,7 +27,13 @@ from jaxfc.analysis import closed_loop_poles, loop_margins, perturbed_loop_matri
 from jaxfc.build import build_closed_loop  # noqa: E402
 from jaxfc.config import load_config  # noqa: E402
 from jaxfc.filters import slope_blending_filter  # noqa: E402
-from jaxfc.studies import corner_values, load_controllers, with_controller, write_table  # noqa: E402
+from jaxfc.studies import (  # noqa: E402
+    SECTION_3_5_2_RANGES,
+    corner_values,
+    load_controllers,
+    with_controller,
+    write_table,
+)
 from jaxfc.vehicles import perturb  # noqa: E402
 
 TIMES = np.arange(5.0, 100.1, 5.0)
@@ -39,16 +45,7 @@ SENSING = {
     "flexible, direct": ["filter.kind=none"],
     "flexible, slope blending": [],
 }
-# Section 3.5.2 (the sensed slopes doubled or sign-reversed: sensor_slope +1 / -2).
-RANGES = {
-    "thrust": 0.10,
-    "aero": 0.30,
-    "slosh_frequency": 0.15,
-    "bending_frequency": 0.15,
-    "sensor_slope": (-2.0, 1.0),
-    "mass": 0.15,
-    "inertia": 0.15,
-}
+RANGES = SECTION_3_5_2_RANGES  # the sensed slopes doubled or sign-reversed
 RATIO_ERRORS = (-0.2, -0.1, -0.05, -0.02, 0.0, 0.02, 0.05, 0.1, 0.2)
 
 

@@ -106,6 +106,19 @@ _simulate_batch = eqx.filter_jit(simulate)
 # "+100 % or sign reversal" is ``(-2.0, 1.0)``).
 CornerRange = float | tuple[float, float]
 
+# Thesis section 3.5.2: thrust +-10 %, aerodynamic coefficients +-30 %, slosh and bending
+# frequency +-15 %, mode shape +100 % or reversed (as the sensed slopes: -2 gives the factor
+# -1, see jaxfc.vehicles.perturb), mass and inertia +-15 %: 2^7 = 128 corners.
+SECTION_3_5_2_RANGES: dict[str, CornerRange] = {
+    "thrust": 0.10,
+    "aero": 0.30,
+    "slosh_frequency": 0.15,
+    "bending_frequency": 0.15,
+    "sensor_slope": (-2.0, 1.0),
+    "mass": 0.15,
+    "inertia": 0.15,
+}
+
 
 def corner_values(ranges: dict[str, CornerRange]) -> list[dict[str, float]]:
     """Every corner of ``ranges``: ``{name: value}`` per combination of low/high values,

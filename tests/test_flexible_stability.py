@@ -19,20 +19,10 @@ from jaxfc.config import ConfigError, load_config
 from jaxfc.filters import slope_blending_filter
 from jaxfc.metrics import Status
 from jaxfc.runner import simulate_config
-from jaxfc.studies import corner_values
+from jaxfc.studies import SECTION_3_5_2_RANGES, corner_values
 from jaxfc.vehicles import perturb
 
-# Section 3.5.2: thrust +-10 %, aero +-30 %, slosh and bending frequency +-15 %, mass and
-# inertia +-15 %, and the sensed mode slopes doubled or sign-reversed (factor 2 or -1).
-RANGES = {
-    "thrust": (-0.1, 0.1),
-    "aero": (-0.3, 0.3),
-    "slosh_frequency": (-0.15, 0.15),
-    "bending_frequency": (-0.15, 0.15),
-    "sensor_slope": (-2.0, 1.0),
-    "mass": (-0.15, 0.15),
-    "inertia": (-0.15, 0.15),
-}
+RANGES = SECTION_3_5_2_RANGES
 CORNERS = corner_values(RANGES)
 FROZEN_TIMES = (20.0, 50.0, 90.0)
 
