@@ -34,6 +34,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
+from .linalg import matvec
+
 __all__ = ["AbstractReferenceModel", "SecondOrderReference", "IntegralReference", "at_time"]
 
 Scalar = Float[Array, ""]
@@ -83,7 +85,7 @@ class AbstractReferenceModel(eqx.Module):
 
     def derivative(self, t: Scalar, x_m: Float[Array, " n"], u_c: Scalar) -> Float[Array, " n"]:
         a, b = self.matrices(t)
-        return a @ x_m + b * u_c
+        return matvec(a, x_m) + b * u_c
 
 
 class SecondOrderReference(AbstractReferenceModel):

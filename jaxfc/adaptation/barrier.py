@@ -66,6 +66,7 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
+from ..linalg import quadratic, vecmat
 from .base import AbstractGradientLaw, AdaptationContext
 
 __all__ = ["BarrierLaw"]
@@ -107,12 +108,12 @@ class BarrierLaw(AbstractGradientLaw):
     def constraint(self, gains: Float[Array, "p m"], context: AdaptationContext) -> Scalar:
         """``f = f_max - e^T M e - tr(Delta Theta^T Gamma^-1 Delta Theta)`` (3.50); ``> 0`` in C."""
         e = context.error
-        return self.f_max - e @ self.error_weight @ e - self.gain_measure(gains, context)
+        return self.f_max - quadratic(e, self.error_weight, e) - self.gain_measure(gains, context)
 
     def energy(self, gains: Float[Array, "p m"], context: AdaptationContext) -> Scalar:
         """``N = e^T P e + tr(Delta Theta^T Gamma^-1 Delta Theta)``, the numerator of (3.52)."""
         e = context.error
-        return e @ context.lyapunov_matrix @ e + self.gain_measure(gains, context)
+        return quadratic(e, context.lyapunov_matrix, e) + self.gain_measure(gains, context)
 
     def lyapunov(self, gains: Float[Array, "p m"], context: AdaptationContext) -> Scalar:
         """``V = N / f`` (3.52); meaningful inside C only."""
@@ -128,5 +129,5 @@ class BarrierLaw(AbstractGradientLaw):
         self, gains: Float[Array, "p m"], context: AdaptationContext
     ) -> Float[Array, "p m"]:
         """``Y = -Phi e^T (P + V M) B / (1 + V)``."""
-        weighted = context.error @ self.weight(gains, context) @ context.input_matrix
+        weighted = vecmat(vecmat(context.error, self.weight(gains, context)), context.input_matrix)
         return -jnp.outer(context.regressor, weighted)

@@ -34,6 +34,8 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
+from ..linalg import matmul, vecmat
+
 __all__ = ["AbstractGradientLaw", "AbstractUpdateLaw", "AdaptationContext"]
 
 
@@ -58,12 +60,12 @@ class AdaptationContext(eqx.Module):
     @property
     def pb(self) -> Float[Array, "n m"]:
         """``P B``."""
-        return self.lyapunov_matrix @ self.input_matrix
+        return matmul(self.lyapunov_matrix, self.input_matrix)
 
     @property
     def direction(self) -> Float[Array, "p m"]:
         """``Y = -Phi e^T P B``, the Lyapunov-gradient direction (before ``Gamma``)."""
-        return -jnp.outer(self.regressor, self.error @ self.pb)
+        return -jnp.outer(self.regressor, vecmat(self.error, self.pb))
 
 
 class AbstractUpdateLaw(eqx.Module):

@@ -47,6 +47,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float, PyTree
 
+from ..linalg import matvec, vecmat
 from .base import AbstractUpdateLaw, AdaptationContext
 from .projection import EllipsoidBound, project
 
@@ -210,7 +211,7 @@ class PositiveMuModification(eqx.Module):
         u_lin: Float[Array, " m"],
     ) -> Float[Array, " n"]:
         """``B K_u^T Delta u``, to add to the reference model's ``x_m'`` (3.69)."""
-        return input_matrix @ (state["deficiency_gain"].T @ self.deficiency(delta, u_lin))
+        return matvec(input_matrix, vecmat(self.deficiency(delta, u_lin), state["deficiency_gain"]))
 
     def deficiency_context(
         self, context: AdaptationContext, delta: Float[Array, " m"], u_lin: Float[Array, " m"]

@@ -30,6 +30,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
+from ..linalg import dot
 from .base import AbstractGradientLaw, AbstractUpdateLaw, AdaptationContext
 
 __all__ = ["EllipsoidBound", "project", "ProjectionLaw"]
@@ -80,9 +81,9 @@ def project(
     """
     f = bound.value(theta)
     grad = bound.gradient(theta)
-    outward = grad @ y
+    outward = dot(grad, y)
     active = (f >= 0.0) & (outward > 0.0)
-    weight = jnp.where(active, grad @ (gamma * grad), 1.0)  # > 0 whenever active
+    weight = jnp.where(active, dot(grad, gamma * grad), 1.0)  # > 0 whenever active
     correction = gamma * grad * (outward * f / weight)
     return jnp.where(active, y - correction, y)
 

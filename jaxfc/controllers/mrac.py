@@ -63,7 +63,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float, PyTree
 
 from ..adaptation import AbstractUpdateLaw, AdaptationContext, PositiveMuModification
-from ..linalg import solve_lyapunov
+from ..linalg import solve_lyapunov, vecmat
 from ..reference import AbstractReferenceModel, IntegralReference, SecondOrderReference
 from ..vehicles import LaunchVehicle
 from .base import AbstractController, Scalar
@@ -149,7 +149,8 @@ class StateFeedbackMRAC(eqx.Module):
 
     def tracking_error(self, state: PyTree[Array], x: Float[Array, " N"]) -> Float[Array, " n"]:
         """``e = x - x_m`` (3.22), on the tracked states."""
-        tracked = x if self.tracked is None else x[jnp.asarray(self.tracked)]
+        # Static indices as slices: an index array would be a gather per case.
+        tracked = x if self.tracked is None else jnp.stack([x[i] for i in self.tracked])
         return tracked - state["reference"]
 
     def context(self, t: Scalar, state: PyTree[Array], x, u_c) -> AdaptationContext:
@@ -170,7 +171,7 @@ class StateFeedbackMRAC(eqx.Module):
 
     def command(self, t: Scalar, state: PyTree[Array], x, u_c) -> Float[Array, " m"]:
         """``u = Theta^T Phi(x, u_c)`` (3.20), ``(m,)``."""
-        return state["gains"].T @ self.regressor(x, u_c)
+        return vecmat(self.regressor(x, u_c), state["gains"])
 
 
 class MRAC(AbstractController):
