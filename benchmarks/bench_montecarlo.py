@@ -9,10 +9,12 @@ default step, Heun), thrust dispersed:
   flown with the EKF between sensors and autopilot (jaxfc only);
 * ``rigid``: the rigid dispersion study (rigid plant with drift).
 
-For each, in the same run:
+For each, in the same run (every figure the best of a few passes: other work on the
+machine only ever adds time):
 
 * jaxfc: the study's chunk function (one compile; batched, inside-vmapped diffrax solve,
-  case-last layout, sharded over the local devices) at N = 256 and N = 4096 cases x 100 s;
+  case-last layout, sharded over the local devices) at N = 256 and N = 4096 cases x 100 s
+  (chunks of 1024 cases per device);
 * a hand-written ``lax.scan`` Heun integrator of the same JAX vector field, batched the
   same way (the floor for any JAX implementation);
 * a hand-batched NumPy fixed-step Heun integrator (``numpy_reference.py``);
@@ -55,7 +57,8 @@ STUDIES = {  # study file, the adaptive PID of its controller set
     "flexible": ("default.toml", "Adaptive PID, quadratic"),
     "rigid": ("slv_rigid_dispersion.toml", "Adaptive PID"),
 }
-BIG_CHUNK = 1024  # cases per compiled chunk for the N = 4096 figure
+CHUNK_PER_DEVICE = 1024  # cases per device per compiled chunk for the N = 4096 figure
+REPEATS = 3  # every timing is the best of this many passes (the machine's noise is one-sided)
 
 
 def hand_scan_batch(loop, values, keys, apply, t_final, dt):
@@ -63,20 +66,37 @@ def hand_scan_batch(loop, values, keys, apply, t_final, dt):
     return hand_scan(BatchedSystem(loop, values, apply, values.shape[0]), keys, t_final, dt)
 
 
-def throughput(cfg, spec, n_total, chunk):
+def best_time(fn, repeats=REPEATS):
+    """Shortest wall time of ``repeats`` calls of ``fn()``: other work on the machine only
+    ever adds time, so the minimum is the estimate of the cost."""
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
+def throughput(cfg, spec, n_total, chunk, repeats=REPEATS, compile_time=True):
     """(runner, compile s, cases/s over n_total cases in chunks, seconds) of jaxfc's
-    chunk runner; compile = first call minus a second call of the same size."""
+    chunk runner, best of ``repeats`` passes over new cases; compile = first call minus
+    the best call of the same size (``None`` unless ``compile_time``)."""
     runner = ChunkRunner(cfg, spec, chunk, seed=0)
     t0 = time.perf_counter()
     runner.run(np.arange(chunk))
     first = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    for j in range(n_total // chunk):
-        runner.run(np.arange(chunk * (j + 1), chunk * (j + 2)))
-        if j == 0:
-            second = time.perf_counter() - t0
-    total = time.perf_counter() - t0
-    return runner, first - second, n_total / total, total
+    single = None
+    if compile_time:
+        single = first - best_time(lambda: runner.run(np.arange(chunk, 2 * chunk)), 2)
+    start = iter(range(1, 10**6))
+
+    def one_pass():
+        k = next(start) * n_total
+        for j in range(n_total // chunk):
+            runner.run(np.arange(k + chunk * j, k + chunk * (j + 1)))
+
+    total = best_time(one_pass, repeats)
+    return runner, single, n_total / total, total
 
 
 def measure(name: str, quick: bool) -> dict:
@@ -95,11 +115,12 @@ def measure(name: str, quick: bool) -> dict:
 
     runner, compile_s, rate, _ = throughput(cfg, spec, 256, 256)
     out["jaxfc"] = {"compile_s": round(compile_s, 2), "cases_per_s_N256": round(rate, 1)}
+    big_chunk = CHUNK_PER_DEVICE * jax.local_device_count()
     if not quick:
-        big, _, rate, total = throughput(cfg, spec, 4096, BIG_CHUNK)
+        big, _, rate, total = throughput(cfg, spec, 4096, big_chunk, 2, False)
         out["jaxfc"].update(
             {
-                "chunk_size_N4096": BIG_CHUNK,
+                "chunk_size_N4096": big_chunk,
                 "N4096_seconds": round(total, 2),
                 "cases_per_s_N4096": round(rate, 1),
             }
@@ -113,7 +134,7 @@ def measure(name: str, quick: bool) -> dict:
             }
             ekf["filter"] = {"kind": "none"}
             ekf_cfg = parse_config(ekf, source="flexible+ekf")
-            _, c_ekf, rate_ekf, total_ekf = throughput(ekf_cfg, spec, 4096, BIG_CHUNK)
+            _, c_ekf, rate_ekf, total_ekf = throughput(ekf_cfg, spec, 4096, big_chunk, repeats=1)
             out["jaxfc_with_ekf"] = {
                 "compile_s": round(c_ekf, 2),
                 "N4096_seconds": round(total_ekf, 2),
@@ -125,10 +146,8 @@ def measure(name: str, quick: bool) -> dict:
     values = runner.values(cases)
     keys = jax.vmap(lambda i: D.case_key(0, i, D.NOISE_STREAM))(cases)
     scan_fn = eqx.filter_jit(lambda loop, v, k: hand_scan_batch(loop, v, k, spec.apply, tf, dt))
-    jax.block_until_ready(scan_fn(runner.loop, values, keys))
-    t0 = time.perf_counter()
     iae_scan = jax.block_until_ready(scan_fn(runner.loop, values, keys))
-    t_scan = time.perf_counter() - t0
+    t_scan = best_time(lambda: jax.block_until_ready(scan_fn(runner.loop, values, keys)))
     out["hand_lax_scan"] = {"cases_per_s_N256": round(256 / t_scan, 1)}
 
     model = (FlexibleModel if cfg.vehicle.plant == "flexible" else Model)(runner.loop)
@@ -136,15 +155,13 @@ def measure(name: str, quick: bool) -> dict:
     noise = np.asarray(jax.vmap(lambda k: jax.random.normal(k, (frames, 2)))(keys))
     thrust = 1.0 + np.asarray(values)[:, 0]
     h_np = 2.0 if quick else 10.0
-    t0 = time.perf_counter()
     iae_np = numpy_batched(model, thrust, noise, h_np, dt)
-    t_np = (time.perf_counter() - t0) * tf / h_np
+    t_np = best_time(lambda: numpy_batched(model, thrust, noise, h_np, dt), 2) * tf / h_np
     out["numpy_batched"] = {"horizon_timed_s": h_np, "cases_per_s_N256": round(256 / t_np, 2)}
 
     h_sp = 0.5 if quick else 2.0
-    t0 = time.perf_counter()
-    scipy_per_case(model, float(thrust[0]), noise[0], h_sp, dt)
-    t_sp = (time.perf_counter() - t0) * tf / h_sp
+    t_sp = best_time(lambda: scipy_per_case(model, float(thrust[0]), noise[0], h_sp, dt))
+    t_sp *= tf / h_sp
     out["scipy_solve_ivp_per_case"] = {"horizon_timed_s": h_sp, "cases_per_s": round(1.0 / t_sp, 4)}
 
     # Same dynamics: jaxfc's IAE over the NumPy horizon equals the NumPy integrator's.

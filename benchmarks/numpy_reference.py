@@ -170,10 +170,10 @@ class FlexibleModel(Model):
         v = loop.plant.vehicle
         g = lambda s: (np.asarray(s.knots, float), np.asarray(s.values, float))  # noqa: E731
         self.slosh = {
-            n: g(getattr(v.slosh, n)) for n in ("mass", "length", "hinge_station", "damping")
+            n: g(v.table(f"slosh.{n}")) for n in ("mass", "length", "hinge_station", "damping")
         }
         self.bend = {
-            n: g(getattr(v.bending, n))
+            n: g(v.table(f"bending.{n}"))
             for n in (
                 "frequency",
                 "damping",

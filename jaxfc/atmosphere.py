@@ -32,12 +32,21 @@ class StandardAtmosphere(eqx.Module):
     """ICAO standard atmosphere tables: density and speed of sound against altitude.
 
     Attributes:
-        log_density: ``log(rho / (kg/m^3))`` against geometric altitude in m.
-        speed_of_sound: speed of sound in m/s against geometric altitude in m.
+        tables: against geometric altitude in m, two columns: ``log(rho / (kg/m^3))`` and
+            the speed of sound in m/s (one lookup gives both).
     """
 
-    log_density: Schedule
-    speed_of_sound: Schedule
+    tables: Schedule
+
+    @property
+    def log_density(self) -> Schedule:
+        """``log(rho / (kg/m^3))`` against altitude (m), a column view."""
+        return Schedule(self.tables.knots, self.tables.values[:, 0])
+
+    @property
+    def speed_of_sound(self) -> Schedule:
+        """Speed of sound (m/s) against altitude (m), a column view."""
+        return Schedule(self.tables.knots, self.tables.values[:, 1])
 
     @classmethod
     def icao(
@@ -49,10 +58,13 @@ class StandardAtmosphere(eqx.Module):
         h = np.arange(0.0, max_altitude_m + spacing_m, spacing_m)
         h = np.unique(np.concatenate([h, boundaries[boundaries < max_altitude_m]]))
         air = _Ambiance(h)
-        return cls(
-            Schedule(jnp.asarray(h), jnp.asarray(np.log(air.density))),
-            Schedule(jnp.asarray(h), jnp.asarray(air.speed_of_sound)),
-        )
+        columns = np.stack([np.log(air.density), air.speed_of_sound], axis=-1)
+        return cls(Schedule(jnp.asarray(h), jnp.asarray(columns)))
+
+    def density_and_sound_speed(self, altitude_m: ArrayLike) -> tuple[Float[Array, ""], ...]:
+        """``(rho, a)``: density in kg/m^3 and speed of sound in m/s, from one lookup."""
+        row = self.tables(altitude_m)
+        return jnp.exp(row[..., 0]), row[..., 1]
 
     def density(self, altitude_m: ArrayLike) -> Float[Array, ""]:
         """Air density in kg/m^3."""

@@ -51,12 +51,33 @@ def _cmd_run(args) -> int:
     return 0
 
 
+def _use_cpu_cores(requested: int | None) -> None:
+    """Present the CPU to JAX as one device per core (or ``requested`` devices), so that a
+    study's chunks are sharded over all of them; left alone when ``XLA_FLAGS`` already
+    chooses a device count or JAX has started its backend."""
+    import os
+
+    import jax
+
+    if requested is None:
+        if "xla_force_host_platform_device_count" in os.environ.get("XLA_FLAGS", ""):
+            return
+        requested = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
+    if requested < 1:
+        raise ConfigError(f"--devices = {requested}: must be >= 1")
+    try:
+        jax.config.update("jax_num_cpu_devices", requested)
+    except RuntimeError as err:  # the backend is already running (e.g. called from Python)
+        print(f"jaxfc: note: keeping JAX's devices ({err})", file=sys.stderr)
+
+
 def _cmd_mc(args) -> int:
     from .config import PROJECT_CONFIGS
     from .montecarlo import run_study
     from .report import write_report
 
     path = Path(args.study) if args.study else PROJECT_CONFIGS / "studies" / "default.toml"
+    _use_cpu_cores(args.devices)
     folder = run_study(path, args.out, args.overrides, resume=args.resume)
     report = write_report(folder)
     print(f"wrote {folder} (report: {report})")
@@ -119,6 +140,12 @@ def main(argv: list[str] | None = None) -> int:
         "--out", default="studies", help="folder for study folders (default: studies)"
     )
     p_mc.add_argument("--resume", action="store_true", help="continue an interrupted study")
+    p_mc.add_argument(
+        "--devices",
+        type=int,
+        default=None,
+        help="CPU devices to shard the cases over (default: one per core)",
+    )
     p_rerun = argparse.ArgumentParser(prog="jaxfc mc rerun")
     p_rerun.add_argument("study", help="study folder")
     p_rerun.add_argument("--case", type=int, required=True)

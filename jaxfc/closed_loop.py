@@ -110,7 +110,7 @@ class PitchClosedLoop(eqx.Module):
         return self.estimator.estimate(y["estimator"])[:2]
 
     def alpha_wind(self, t: Scalar) -> Scalar:
-        return -self.wind.speed(t) / self.plant.vehicle.velocity(t)
+        return -self.wind.speed(t) / self.plant.vehicle.time_values(t)["velocity"]
 
     def measure(self, t: Scalar, y, noise: Float[Array, " 2"]) -> Float[Array, " 2"]:
         return self.sensors.measure(*self.plant.sensed(t, y["plant"]), noise)

@@ -71,10 +71,15 @@ class ChunkRunner:
         self.spec = spec
         self.seed = seed
         self.loop = build_closed_loop(base)
-        devices = jax.local_devices() if devices is None else devices
+        if devices is None:
+            # As many local devices as divide the chunk evenly (all of them, for the usual
+            # power-of-two chunks on a power-of-two number of cores).
+            devices = jax.local_devices()
+            devices = devices[: max(k for k in range(1, len(devices) + 1) if chunk_size % k == 0)]
         if chunk_size % len(devices):
             raise C.ConfigError(
-                f"study.chunk_size = {chunk_size}: must be a multiple of the {len(devices)} local devices"
+                f"study.chunk_size = {chunk_size}: must be a multiple of the {len(devices)} "
+                "devices it is sharded over"
             )
         self.chunk_size = chunk_size
         self.mesh = Mesh(np.asarray(devices), ("cases",))

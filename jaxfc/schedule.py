@@ -52,7 +52,7 @@ class Schedule(eqx.Module):
 
     Attributes:
         knots: abscissae, shape ``(n,)``, strictly increasing (time in s, or Mach).
-        values: ordinates, shape ``(n,)``.
+        values: ordinates, shape ``(n,)``, or ``(n, m)`` for ``m`` tables on the same knots.
 
     Example:
         >>> s = Schedule(jnp.array([0.0, 10.0]), jnp.array([1.0, 3.0]))
@@ -61,9 +61,9 @@ class Schedule(eqx.Module):
     """
 
     knots: Float[Array, " n"]
-    values: Float[Array, " n"]
+    values: Float[Array, "n *m"]
 
-    def __call__(self, x: ArrayLike) -> Float[Array, ""]:
+    def __call__(self, x: ArrayLike) -> Float[Array, "*m"]:
         # The value is the sum of the ordinates weighted by the piecewise-linear "hat"
         # basis functions at x (exactly linear interpolation, clamped at the ends). Written
         # as a reduction it is computed once and read by every case of a batch: with

@@ -237,7 +237,7 @@ def test_free_bending_mode_is_the_analytic_damped_oscillation(vehicle, mode_shap
     # the thrust's follower force shifts the stiffness: omega_eff^2 = omega^2 - T_c sigma phi / M
     stiff = float(c.control_thrust * c.slope_at_gimbal * c.shape_at_gimbal / c.generalised_mass)
     if mode_shape == -1.0:
-        assert stiff == 0.0 and omega == float(vehicle.bending.frequency(t_frozen))
+        assert stiff == 0.0 and omega == float(vehicle.table("bending.frequency")(t_frozen))
     sigma = zeta * omega
     omega_d = np.sqrt(omega**2 - stiff - sigma**2)
     t = np.arange(n + 1) * dt
@@ -260,12 +260,12 @@ def test_frozen_linear_model_eigenvalues(vehicle):
         c = v.flexible_coefficients(t)
         eig = np.linalg.eigvals(np.asarray(FlexiblePitchPlant(v).matrices(t)[0], dtype=float))
         root = np.sqrt(float(c.rigid.mu_alpha))
-        omega_s = np.sqrt(float(c.axial_accel / vehicle.slosh.length(t)))
+        omega_s = np.sqrt(float(c.axial_accel / vehicle.table("slosh.length")(t)))
         expected = [
             root,
             -root,
             pair(omega_s, float(c.slosh_damping)),
-            pair(float(vehicle.bending.frequency(t)), float(c.bending_damping)),
+            pair(float(vehicle.table("bending.frequency")(t)), float(c.bending_damping)),
         ]
         for e in expected:
             np.testing.assert_allclose(nearest(eig, e), e, rtol=1e-4)

@@ -31,7 +31,7 @@ class RigidPitchPlant(AbstractPitchPlant):
         return jnp.zeros(3)
 
     def angle_of_attack(self, t: Scalar, x: Float[Array, " 3"], alpha_w: Scalar) -> Scalar:
-        v = self.vehicle.velocity(t)
+        v = self.vehicle.time_values(t)["velocity"]
         return x[0] + x[2] / v + alpha_w
 
     def sensed(self, t: Scalar, x: Float[Array, " 3"]) -> tuple[Scalar, Scalar]:

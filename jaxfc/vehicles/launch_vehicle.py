@@ -39,6 +39,10 @@ from ..atmosphere import StandardAtmosphere
 from ..schedule import Schedule, check_table
 
 __all__ = [
+    "BENDING_COLUMNS",
+    "MACH_COLUMNS",
+    "SLOSH_COLUMNS",
+    "TIME_COLUMNS",
     "BendingMode",
     "FlexibleCoefficients",
     "LaunchVehicle",
@@ -92,21 +96,18 @@ class SloshModel(eqx.Module):
 
     and it changes along the flight with the thrust, drag and mass.
 
+    Its tables over flight time are columns of the vehicle's time tables
+    (:meth:`LaunchVehicle.table`): ``slosh.mass`` (``m_p``, kg), ``slosh.length`` (``L_p``,
+    m), ``slosh.hinge_station`` (m from the nose, positive aft) and ``slosh.damping``
+    (``zeta_p``, -).
+
     Attributes:
-        mass: slosh mass ``m_p`` (kg) over time (s).
-        length: pendulum length ``L_p`` (m) over time.
-        hinge_station: hinge station (m from the nose, positive aft) over time.
-        damping: damping ratio ``zeta_p`` (-) over time.
         frequency_factor: multiplies ``omega_p`` (1.0 = nominal). It acts on the one free
             parameter of the pendulum at a given acceleration, the length:
             ``L_p -> L_p / factor^2``, hinge fixed.
         mass_factor: multiplies the slosh mass (0.0 decouples the slosh from the rigid body).
     """
 
-    mass: Schedule
-    length: Schedule
-    hinge_station: Schedule
-    damping: Schedule
     frequency_factor: Scalar = eqx.field(default_factory=_one)
     mass_factor: Scalar = eqx.field(default_factory=_one)
 
@@ -120,14 +121,14 @@ class BendingMode(eqx.Module):
     ``sigma = -d phi / d l`` (eq. 3.13; ``l`` aft) is the local rotation per unit ``q`` in the
     sense of ``theta`` (1/m): a sensor at ``l`` reads ``theta + sigma(l) q`` (eq. 3.17).
 
+    Its tables over flight time are columns of the vehicle's time tables
+    (:meth:`LaunchVehicle.table`): ``bending.frequency`` (``omega_q``, rad/s),
+    ``bending.damping`` (``zeta_q``), ``bending.generalised_mass`` (``M = int m phi^2 dl``,
+    kg, eq. 3.15), ``bending.shape_at_gimbal`` (``phi_lt``, -), ``bending.slope_at_gimbal``
+    (``sigma_lt``, 1/m), ``bending.slope_at_attitude_sensor`` (``sigma_pos``) and
+    ``bending.slope_at_rate_sensor`` (``sigma_r``).
+
     Attributes:
-        frequency: natural frequency ``omega_q`` (rad/s) over time (s).
-        damping: damping ratio ``zeta_q`` (-) over time.
-        generalised_mass: ``M = int m phi^2 dl`` (kg, eq. 3.15) over time.
-        shape_at_gimbal: ``phi_lt`` (-) at the engine gimbal.
-        slope_at_gimbal: ``sigma_lt`` (1/m) at the engine gimbal.
-        slope_at_attitude_sensor: ``sigma_pos`` (1/m) at the attitude sensor.
-        slope_at_rate_sensor: ``sigma_r`` (1/m) at the rate sensor.
         attitude_sensor_station, rate_sensor_station: the sensor stations (m from the nose).
         frequency_factor: multiplies ``omega_q`` (1.0 = nominal).
         mode_shape_factor: multiplies ``phi_lt``, ``sigma_lt``, ``sigma_pos`` and ``sigma_r``
@@ -140,13 +141,6 @@ class BendingMode(eqx.Module):
             mode is phase-stabilised (the thesis's "mode shape with sign reversal").
     """
 
-    frequency: Schedule
-    damping: Schedule
-    generalised_mass: Schedule
-    shape_at_gimbal: Schedule
-    slope_at_gimbal: Schedule
-    slope_at_attitude_sensor: Schedule
-    slope_at_rate_sensor: Schedule
     attitude_sensor_station: Scalar
     rate_sensor_station: Scalar
     frequency_factor: Scalar = eqx.field(default_factory=_one)
@@ -201,30 +195,67 @@ class FlexibleCoefficients(eqx.Module):
     slope_at_rate_sensor: Scalar
 
 
+TIME_COLUMNS = (
+    "gimballed_thrust",
+    "fixed_thrust",
+    "mass",
+    "pitch_inertia",
+    "cg_station",
+    "velocity",
+    "altitude",
+)
+SLOSH_COLUMNS = ("slosh.mass", "slosh.length", "slosh.hinge_station", "slosh.damping")
+BENDING_COLUMNS = (
+    "bending.frequency",
+    "bending.damping",
+    "bending.generalised_mass",
+    "bending.shape_at_gimbal",
+    "bending.slope_at_gimbal",
+    "bending.slope_at_attitude_sensor",
+    "bending.slope_at_rate_sensor",
+)
+MACH_COLUMNS = ("normal_force_slope", "cp_station", "axial_force_coefficient")
+
+
+def _column(name: str, doc: str) -> property:
+    return property(lambda self: self.table(name), doc=f"{doc} (a column view, :class:`Schedule`).")
+
+
 class LaunchVehicle(eqx.Module):
     """Physical description of a launch vehicle in its atmospheric flight phase.
 
     Time tables (s): ``gimballed_thrust`` (N), ``fixed_thrust`` (N), ``mass`` (kg),
     ``pitch_inertia`` (kg m^2, about the CG), ``cg_station`` (m), ``velocity`` (m/s),
-    ``altitude`` (m). Mach tables: ``normal_force_slope`` (1/rad), ``cp_station`` (m),
+    ``altitude`` (m), and with slosh and bending models their ``slosh.*`` and
+    ``bending.*`` tables. Mach tables: ``normal_force_slope`` (1/rad), ``cp_station`` (m),
     ``axial_force_coefficient`` (-). Scalars: ``reference_area`` (m^2),
     ``gimbal_station`` (m). Perturbation factors (1.0 = nominal): ``thrust_factor``,
     ``mass_factor``, ``inertia_factor``, ``normal_force_factor``, ``axial_force_factor``.
     Optional: ``slosh`` (:class:`SloshModel`) and ``bending`` (:class:`BendingMode`), ``None``
     for a rigid vehicle.
+
+    The time tables are held as ONE multi-column :class:`Schedule` on one grid of flight
+    times, ``time_tables`` (columns named by ``time_columns``), and the Mach tables likewise
+    as ``mach_tables``: every coefficient at a time ``t`` then costs one table lookup per
+    grid, not one per quantity, which is most of the shared work of a batched vector field
+    (``benchmarks/bench_vector_field.py``). :func:`load_launch_vehicle` puts tables published
+    on different grids on the union of their knots, which is exact for piecewise-linear
+    tables. ``vehicle.mass`` (and every other table name) is a column view;
+    ``vehicle.table("slosh.length")`` names any column. Code that runs inside a vector
+    field reads the time tables through :meth:`time_values` only: the one lookup is then
+    shared by every use, whereas a column view is a second lookup of the same number,
+    which XLA may place (and round) differently from one compiled program to another.
+
+    Attributes:
+        time_span: static; the flight-time interval ``(start, end)`` (s) that every
+            published time table covers.
     """
 
     name: str = eqx.field(static=True)
-    gimballed_thrust: Schedule
-    fixed_thrust: Schedule
-    mass: Schedule
-    pitch_inertia: Schedule
-    cg_station: Schedule
-    velocity: Schedule
-    altitude: Schedule
-    normal_force_slope: Schedule
-    cp_station: Schedule
-    axial_force_coefficient: Schedule
+    time_tables: Schedule
+    time_columns: tuple[str, ...] = eqx.field(static=True)
+    mach_tables: Schedule
+    time_span: tuple[float, float] = eqx.field(static=True)
     reference_area: Scalar
     gimbal_station: Scalar
     atmosphere: StandardAtmosphere
@@ -236,31 +267,80 @@ class LaunchVehicle(eqx.Module):
     slosh: SloshModel | None = None
     bending: BendingMode | None = None
 
+    gimballed_thrust = _column("gimballed_thrust", "Gimballed thrust ``T_c`` (N) over time")
+    fixed_thrust = _column("fixed_thrust", "Fixed (non-gimballed) thrust (N) over time")
+    mass = _column("mass", "Mass (kg) over time")
+    pitch_inertia = _column("pitch_inertia", "Pitch inertia about the CG (kg m^2) over time")
+    cg_station = _column("cg_station", "CG station (m from the nose) over time")
+    velocity = _column("velocity", "Nominal velocity (m/s) over time")
+    altitude = _column("altitude", "Nominal altitude (m) over time")
+    normal_force_slope = _column("normal_force_slope", "C_N_alpha (1/rad) over Mach")
+    cp_station = _column("cp_station", "Centre-of-pressure station (m) over Mach")
+    axial_force_coefficient = _column("axial_force_coefficient", "C_A (-) over Mach")
+
+    def __check_init__(self):
+        if len(self.time_columns) != self.time_tables.values.shape[-1]:
+            raise ValueError(
+                f"LaunchVehicle: {len(self.time_columns)} time_columns name "
+                f"{self.time_tables.values.shape[-1]} table columns; they must match"
+            )
+
+    def table(self, name: str) -> Schedule:
+        """The table ``name`` (a time column, ``"slosh.*"``, ``"bending.*"``, or a Mach
+        column) as a one-column :class:`Schedule`."""
+        if name in MACH_COLUMNS:
+            tables, j = self.mach_tables, MACH_COLUMNS.index(name)
+        elif name in self.time_columns:
+            tables, j = self.time_tables, self.time_columns.index(name)
+        else:
+            raise KeyError(
+                f"vehicle {self.name!r} has no table {name!r}; it has "
+                f"{list(self.time_columns) + list(MACH_COLUMNS)}"
+            )
+        return Schedule(tables.knots, tables.values[..., j])
+
+    def time_values(self, t: ArrayLike) -> dict[str, Scalar]:
+        """Every time table at flight time ``t`` (s), by column name: one lookup."""
+        row = self.time_tables(t)
+        return {name: row[..., j] for j, name in enumerate(self.time_columns)}
+
+    def mach_values(self, mach: ArrayLike) -> dict[str, Scalar]:
+        """Every Mach table at Mach ``mach``, by column name: one lookup."""
+        row = self.mach_tables(mach)
+        return {name: row[..., j] for j, name in enumerate(MACH_COLUMNS)}
+
     def flight_condition(self, t: ArrayLike) -> tuple[Scalar, Scalar, Scalar]:
         """``(V, Mach, q)`` on the nominal trajectory at time ``t``."""
-        v = self.velocity(t)
-        h = self.altitude(t)
-        mach = v / self.atmosphere.sound_speed(h)
-        q = 0.5 * self.atmosphere.density(h) * v**2
-        return v, mach, q
+        return self._flight_condition(self.time_values(t))
+
+    def _flight_condition(self, tv: dict[str, Scalar]) -> tuple[Scalar, Scalar, Scalar]:
+        v = tv["velocity"]
+        rho, sound = self.atmosphere.density_and_sound_speed(tv["altitude"])
+        return v, v / sound, 0.5 * rho * v**2
 
     def coefficients(self, t: ArrayLike) -> PitchCoefficients:
         """Rigid-body coefficients of eq. (2.1)-(2.3) at flight time ``t`` (s)."""
-        v, mach, q = self.flight_condition(t)
-        thrust_c = self.thrust_factor * self.gimballed_thrust(t)
-        thrust_total = thrust_c + self.thrust_factor * self.fixed_thrust(t)
-        mass = self.mass_factor * self.mass(t)
-        inertia = self.inertia_factor * self.pitch_inertia(t)
-        x_cg = self.cg_station(t)
+        return self._rigid(self.time_values(t))[0]
+
+    def _rigid(self, tv: dict[str, Scalar]):
+        """The rigid coefficients from the time tables' values ``tv``, with the
+        intermediate quantities the flexible model reuses."""
+        v, mach, q = self._flight_condition(tv)
+        aero = self.mach_values(mach)
+        thrust_c = self.thrust_factor * tv["gimballed_thrust"]
+        thrust_total = thrust_c + self.thrust_factor * tv["fixed_thrust"]
+        mass = self.mass_factor * tv["mass"]
+        inertia = self.inertia_factor * tv["pitch_inertia"]
+        x_cg = tv["cg_station"]
         lift_slope = (
-            q * self.reference_area * self.normal_force_factor * self.normal_force_slope(mach)
+            q * self.reference_area * self.normal_force_factor * aero["normal_force_slope"]
         )
         drag = (
-            q * self.reference_area * self.axial_force_factor * self.axial_force_coefficient(mach)
+            q * self.reference_area * self.axial_force_factor * aero["axial_force_coefficient"]
         )
-        arm_aero = x_cg - self.cp_station(mach)
+        arm_aero = x_cg - aero["cp_station"]
         arm_control = self.gimbal_station - x_cg
-        return PitchCoefficients(
+        rigid = PitchCoefficients(
             mu_alpha=lift_slope * arm_aero / inertia,
             mu_c=thrust_c * arm_control / inertia,
             thrust_drag_accel=(thrust_total - drag) / mass,
@@ -270,6 +350,7 @@ class LaunchVehicle(eqx.Module):
             mach=mach,
             dynamic_pressure=q,
         )
+        return rigid, thrust_c, mass, inertia, x_cg, lift_slope
 
     def flexible_coefficients(self, t: ArrayLike) -> FlexibleCoefficients:
         """Coefficients of the flexible model, eq. (3.16)-(3.17), at flight time ``t`` (s).
@@ -286,20 +367,13 @@ class LaunchVehicle(eqx.Module):
                 f"vehicle {self.name!r} has no {missing} section: the flexible model "
                 "(eq. 3.16) needs both slosh and bending tables"
             )
-        rigid = self.coefficients(t)
-        _, mach, q = self.flight_condition(t)
-        thrust_c = self.thrust_factor * self.gimballed_thrust(t)
-        mass = self.mass_factor * self.mass(t)
-        inertia = self.inertia_factor * self.pitch_inertia(t)
-        x_cg = self.cg_station(t)
-        lift_slope = (
-            q * self.reference_area * self.normal_force_factor * self.normal_force_slope(mach)
-        )
+        tv = self.time_values(t)
+        rigid, thrust_c, mass, inertia, x_cg, lift_slope = self._rigid(tv)
         a_x = rigid.thrust_drag_accel
         s, b = self.slosh, self.bending
-        m_p = s.mass_factor * s.mass(t)
-        length = s.length(t) / s.frequency_factor**2
-        arm = x_cg - s.hinge_station(t)
+        m_p = s.mass_factor * tv["slosh.mass"]
+        length = tv["slosh.length"] / s.frequency_factor**2
+        arm = x_cg - tv["slosh.hinge_station"]
         shape = b.mode_shape_factor
         sensor = shape * b.sensor_slope_factor
         return FlexibleCoefficients(
@@ -314,24 +388,15 @@ class LaunchVehicle(eqx.Module):
             slosh_length=length,
             slosh_arm=arm,
             slosh_frequency=jnp.sqrt(jnp.maximum(a_x, 0.0) / length),
-            slosh_damping=s.damping(t),
+            slosh_damping=tv["slosh.damping"],
             mu_p=m_p * arm * a_x / inertia,
-            bending_frequency=b.frequency_factor * b.frequency(t),
-            bending_damping=b.damping(t),
-            generalised_mass=b.generalised_mass(t),
-            shape_at_gimbal=shape * b.shape_at_gimbal(t),
-            slope_at_gimbal=shape * b.slope_at_gimbal(t),
-            slope_at_attitude_sensor=sensor * b.slope_at_attitude_sensor(t),
-            slope_at_rate_sensor=sensor * b.slope_at_rate_sensor(t),
-        )
-
-    @property
-    def time_span(self) -> tuple[float, float]:
-        """The time interval (s) every time table covers."""
-        tables = (self.gimballed_thrust, self.mass, self.pitch_inertia, self.velocity)
-        return (
-            max(float(s.knots[0]) for s in tables),
-            min(float(s.knots[-1]) for s in tables),
+            bending_frequency=b.frequency_factor * tv["bending.frequency"],
+            bending_damping=tv["bending.damping"],
+            generalised_mass=tv["bending.generalised_mass"],
+            shape_at_gimbal=shape * tv["bending.shape_at_gimbal"],
+            slope_at_gimbal=shape * tv["bending.slope_at_gimbal"],
+            slope_at_attitude_sensor=sensor * tv["bending.slope_at_attitude_sensor"],
+            slope_at_rate_sensor=sensor * tv["bending.slope_at_rate_sensor"],
         )
 
 
@@ -536,33 +601,44 @@ def load_launch_vehicle(path: str | Path) -> LaunchVehicle:
     t = _read_tables(data, path.name)
     t.update(_read_optional_tables(data, path.name))
 
-    def sched(knot_key: str, value_key: str) -> Schedule:
-        return Schedule(jnp.asarray(t[knot_key]), jnp.asarray(t[value_key]))
-
+    # column name -> (knots key, values key) of the published table
+    published = {
+        "gimballed_thrust": ("propulsion.time_s", "propulsion.gimballed_thrust_N"),
+        "fixed_thrust": ("propulsion.time_s", "propulsion.fixed_thrust_N"),
+        "mass": ("mass_properties.time_s", "mass_properties.mass_kg"),
+        "pitch_inertia": ("mass_properties.time_s", "mass_properties.pitch_inertia_kg_m2"),
+        "cg_station": ("mass_properties.time_s", "mass_properties.cg_station_m"),
+        "velocity": ("trajectory.time_s", "trajectory.velocity_m_s"),
+        "altitude": ("trajectory.time_s", "trajectory.altitude_m"),
+    }
     slosh = bending = None
     if "slosh.time_s" in t:
-        slosh = SloshModel(
-            *(sched("slosh.time_s", f"slosh.{k}") for k in _OPTIONAL_SECTIONS["slosh"][1:])
-        )
+        keys = _OPTIONAL_SECTIONS["slosh"][1:]
+        published.update({c: ("slosh.time_s", f"slosh.{k}") for c, k in zip(SLOSH_COLUMNS, keys)})
+        slosh = SloshModel()
     if "bending.time_s" in t:
+        keys = _OPTIONAL_SECTIONS["bending"][1:]
+        published.update(
+            {c: ("bending.time_s", f"bending.{k}") for c, k in zip(BENDING_COLUMNS, keys)}
+        )
         bending = BendingMode(
-            *(sched("bending.time_s", f"bending.{k}") for k in _OPTIONAL_SECTIONS["bending"][1:]),
             attitude_sensor_station=jnp.asarray(t["geometry.attitude_sensor_station_m"]),
             rate_sensor_station=jnp.asarray(t["geometry.rate_sensor_station_m"]),
         )
+    time_keys = sorted({k for k, _ in published.values()})
+    grid = np.unique(np.concatenate([t[k] for k in time_keys]))
+    # Linear interpolation of a piecewise-linear table at a superset of its knots is
+    # the same table (clamped ends included): the union grid loses nothing.
+    values = np.stack([np.interp(grid, t[k], t[v]) for k, v in published.values()], axis=-1)
+    span = (max(float(t[k][0]) for k in time_keys), min(float(t[k][-1]) for k in time_keys))
+    aero = np.stack([t[f"aerodynamics.{k}"] for k in _SECTIONS["aerodynamics"][1:]], axis=-1)
 
     return LaunchVehicle(
         name=str(data["vehicle"].get("name", path.stem)),
-        gimballed_thrust=sched("propulsion.time_s", "propulsion.gimballed_thrust_N"),
-        fixed_thrust=sched("propulsion.time_s", "propulsion.fixed_thrust_N"),
-        mass=sched("mass_properties.time_s", "mass_properties.mass_kg"),
-        pitch_inertia=sched("mass_properties.time_s", "mass_properties.pitch_inertia_kg_m2"),
-        cg_station=sched("mass_properties.time_s", "mass_properties.cg_station_m"),
-        velocity=sched("trajectory.time_s", "trajectory.velocity_m_s"),
-        altitude=sched("trajectory.time_s", "trajectory.altitude_m"),
-        normal_force_slope=sched("aerodynamics.mach", "aerodynamics.normal_force_slope_per_rad"),
-        cp_station=sched("aerodynamics.mach", "aerodynamics.cp_station_m"),
-        axial_force_coefficient=sched("aerodynamics.mach", "aerodynamics.axial_force_coefficient"),
+        time_tables=Schedule(jnp.asarray(grid), jnp.asarray(values)),
+        time_columns=tuple(published),
+        mach_tables=Schedule(jnp.asarray(t["aerodynamics.mach"]), jnp.asarray(aero)),
+        time_span=span,
         reference_area=jnp.asarray(t["geometry.reference_area_m2"]),
         gimbal_station=jnp.asarray(t["geometry.gimbal_station_m"]),
         atmosphere=StandardAtmosphere.icao(),
