@@ -54,6 +54,8 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
+from .linalg import matmul, matvec, solve_small
+
 __all__ = ["AbstractEstimator", "EstimatorState", "ExtendedKalmanFilter", "PassThrough"]
 
 Scalar = Float[Array, ""]
@@ -115,7 +117,7 @@ class ExtendedKalmanFilter(AbstractEstimator):
         """``(x_hat', P')`` with ``P' = F P + P F^T + Q`` (3.78, 3.81 between samples)."""
         f_x = jax.jacfwd(self.dynamics, argnums=1)(t, state.mean, u)
         p = state.covariance
-        p_dot = f_x @ p + p @ f_x.T + self.process_noise
+        p_dot = matmul(f_x, p) + matmul(p, f_x.T) + self.process_noise
         return EstimatorState(self.dynamics(t, state.mean, u), p_dot)
 
     def predict(self, state: EstimatorState, t: Scalar, dt: Scalar, u) -> EstimatorState:
@@ -136,17 +138,19 @@ class ExtendedKalmanFilter(AbstractEstimator):
     def innovation(self, state: EstimatorState, t: Scalar, z: Float[Array, " k"]):
         """``(nu, S)``: the innovation ``z - h(t, x_hat)`` and its covariance ``H P H^T + R``."""
         h_x = jax.jacfwd(self.measurement, argnums=1)(t, state.mean)
-        s = h_x @ state.covariance @ h_x.T + self.measurement_noise
+        s = matmul(matmul(h_x, state.covariance), h_x.T) + self.measurement_noise
         return z - self.measurement(t, state.mean), s
 
     def update(self, state: EstimatorState, t: Scalar, z: Float[Array, " k"]) -> EstimatorState:
         h_x = jax.jacfwd(self.measurement, argnums=1)(t, state.mean)
         nu, s = self.innovation(state, t, z)
         p = state.covariance
-        gain = jnp.linalg.solve(s, h_x @ p).T  # K = P H^T S^-1 (S, P symmetric)
-        i_kh = jnp.eye(p.shape[0], dtype=p.dtype) - gain @ h_x
-        p_new = i_kh @ p @ i_kh.T + gain @ self.measurement_noise @ gain.T
-        return EstimatorState(state.mean + gain @ nu, _symmetric(p_new))
+        gain = solve_small(s, matmul(h_x, p)).T  # K = P H^T S^-1 (S, P symmetric)
+        i_kh = jnp.eye(p.shape[0], dtype=p.dtype) - matmul(gain, h_x)
+        p_new = matmul(matmul(i_kh, p), i_kh.T) + matmul(
+            matmul(gain, self.measurement_noise), gain.T
+        )
+        return EstimatorState(state.mean + matvec(gain, nu), _symmetric(p_new))
 
 
 class PassThrough(AbstractEstimator):

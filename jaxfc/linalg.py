@@ -19,7 +19,16 @@ from __future__ import annotations
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-__all__ = ["solve_lyapunov", "is_hurwitz", "dot", "matvec", "vecmat", "matmul", "quadratic"]
+__all__ = [
+    "solve_lyapunov",
+    "is_hurwitz",
+    "dot",
+    "matvec",
+    "vecmat",
+    "matmul",
+    "quadratic",
+    "solve_small",
+]
 _UNROLL = 16  # contracted dimensions up to this size are unrolled into a sum of products
 
 
@@ -67,6 +76,25 @@ def quadratic(
 ) -> Float[Array, ""]:
     """``x @ a @ y``."""
     return dot(vecmat(x, a), y)
+
+
+def solve_small(a: Float[Array, "k k"], b: Float[Array, "k m"]) -> Float[Array, "k m"]:
+    """``a^-1 b`` for a small square ``a``: closed form (Cramer) for ``k <= 2``, else
+    ``jnp.linalg.solve``. Per case inside a batch, a 2x2 innovation covariance is then a few
+    elementwise operations rather than a batched LU factorisation call."""
+    k = a.shape[-1]
+    if k == 1:
+        return b / a[..., 0:1, 0:1]
+    if k == 2:
+        det = a[..., 0, 0] * a[..., 1, 1] - a[..., 0, 1] * a[..., 1, 0]
+        row0 = (a[..., 1, 1, None] * b[..., 0, :] - a[..., 0, 1, None] * b[..., 1, :]) / det[
+            ..., None
+        ]
+        row1 = (a[..., 0, 0, None] * b[..., 1, :] - a[..., 1, 0, None] * b[..., 0, :]) / det[
+            ..., None
+        ]
+        return jnp.stack([row0, row1], axis=-2)
+    return jnp.linalg.solve(a, b)
 
 
 def solve_lyapunov(a: Float[Array, "n n"], q: Float[Array, "n n"]) -> Float[Array, "n n"]:

@@ -1,0 +1,43 @@
+"""The elementwise small-matrix products and the small solve equal ``@`` and LU."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxfc.linalg import dot, matmul, matvec, quadratic, solve_small, vecmat
+
+RNG = np.random.default_rng(3)
+
+
+@pytest.mark.parametrize("n,k,m", [(1, 1, 1), (3, 2, 4), (6, 6, 6), (2, 20, 3)])
+def test_products_equal_matmul(n, k, m):
+    a = RNG.normal(size=(n, k)).astype(np.float32)
+    b = RNG.normal(size=(k, m)).astype(np.float32)
+    x = RNG.normal(size=k).astype(np.float32)
+    y = RNG.normal(size=n).astype(np.float32)
+    np.testing.assert_allclose(matmul(a, b), a @ b, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(matvec(a, x), a @ x, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(vecmat(y, a), y @ a, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(dot(x, x), x @ x, rtol=1e-5)
+    s = RNG.normal(size=(k, k)).astype(np.float32)
+    np.testing.assert_allclose(quadratic(x, s, x), x @ s @ x, rtol=1e-4, atol=1e-5)
+
+
+def test_products_under_vmap_stay_elementwise_and_correct():
+    a = RNG.normal(size=(7, 3, 3)).astype(np.float32)
+    x = RNG.normal(size=(7, 3)).astype(np.float32)
+    got = jax.vmap(matvec, in_axes=(0, 0))(a, x)
+    np.testing.assert_allclose(got, np.einsum("bij,bj->bi", a, x), rtol=1e-5, atol=1e-6)
+    hlo = jax.jit(jax.vmap(matvec)).lower(a, x).compile().as_text()
+    assert " dot(" not in hlo  # no batched dot_general, hence no transposes around it
+
+
+@pytest.mark.parametrize("k", [1, 2, 3])
+def test_solve_small_equals_lu(k):
+    a = RNG.normal(size=(k, k)).astype(np.float32) + 3 * np.eye(k, dtype=np.float32)
+    b = RNG.normal(size=(k, 4)).astype(np.float32)
+    np.testing.assert_allclose(solve_small(a, b), np.linalg.solve(a, b), rtol=1e-4, atol=1e-5)
+    grad = jax.grad(lambda a: jnp.sum(solve_small(a, b)))(jnp.asarray(a))
+    ref = jax.grad(lambda a: jnp.sum(jnp.linalg.solve(a, b)))(jnp.asarray(a))
+    np.testing.assert_allclose(grad, ref, rtol=1e-3, atol=1e-4)
