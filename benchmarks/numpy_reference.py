@@ -15,6 +15,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from jaxfc.linalg import solve_lyapunov
+from jaxfc.vehicles import BENDING_COLUMNS, MACH_COLUMNS, SLOSH_COLUMNS, TIME_COLUMNS
 
 
 class Model:
@@ -23,21 +24,7 @@ class Model:
     def __init__(self, loop):
         v = loop.plant.vehicle
         g = lambda s: (np.asarray(s.knots, float), np.asarray(s.values, float))  # noqa: E731
-        self.tab = {
-            n: g(getattr(v, n))
-            for n in (
-                "gimballed_thrust",
-                "fixed_thrust",
-                "mass",
-                "pitch_inertia",
-                "cg_station",
-                "velocity",
-                "altitude",
-                "normal_force_slope",
-                "cp_station",
-                "axial_force_coefficient",
-            )
-        }
+        self.tab = {n: g(v.table(n)) for n in TIME_COLUMNS + MACH_COLUMNS}
         self.rho = g(v.atmosphere.log_density)
         self.sound = g(v.atmosphere.speed_of_sound)
         self.area, self.x_gimbal = float(v.reference_area), float(v.gimbal_station)
@@ -169,21 +156,8 @@ class FlexibleModel(Model):
         super().__init__(loop)
         v = loop.plant.vehicle
         g = lambda s: (np.asarray(s.knots, float), np.asarray(s.values, float))  # noqa: E731
-        self.slosh = {
-            n: g(v.table(f"slosh.{n}")) for n in ("mass", "length", "hinge_station", "damping")
-        }
-        self.bend = {
-            n: g(v.table(f"bending.{n}"))
-            for n in (
-                "frequency",
-                "damping",
-                "generalised_mass",
-                "shape_at_gimbal",
-                "slope_at_gimbal",
-                "slope_at_attitude_sensor",
-                "slope_at_rate_sensor",
-            )
-        }
+        self.slosh = {n.split(".")[1]: g(v.table(n)) for n in SLOSH_COLUMNS}
+        self.bend = {n.split(".")[1]: g(v.table(n)) for n in BENDING_COLUMNS}
         self.iae_index = 16
         f = loop.sensor_filter
         self.filter = None if f is None else (g(f.blend), float(f.rate_lag), float(f.crossover))
