@@ -7,8 +7,9 @@ lookup jaxfc uses against ``jnp.interp``.
   per-case code) or last (what :func:`jaxfc.simulate.simulate` integrates in);
 * ``shared_coefficients``: one unbatched evaluation of the vehicle's coefficients at a
   time ``t`` (rigid ``coefficients`` or flexible ``flexible_coefficients``), with
-  :class:`jaxfc.schedule.Schedule`'s fused lookup and with ``jnp.interp`` (a binary-search
-  while loop per table).
+  :class:`jaxfc.schedule.Schedule`'s hat-weighted lookup of all time tables at once (what
+  jaxfc does), with one such lookup per time table, and with ``jnp.interp`` (a
+  binary-search while loop per table).
 
 Closed loops: the default study's base case (flexible vehicle, slosh, bending, wind,
 noise) and the rigid dispersion study's, each with the adaptive PID. Prints JSON.
@@ -29,6 +30,7 @@ from jaxfc.build import build_closed_loop
 from jaxfc.config import PROJECT_CONFIGS
 from jaxfc.schedule import Schedule
 from jaxfc.simulate import BatchedSystem
+from jaxfc.vehicles import LaunchVehicle
 from jaxfc.studies import with_controller
 from jaxfc.study_config import load_study
 
@@ -66,7 +68,14 @@ def coefficients(vehicle, flexible):
 
 
 def _interp_lookup(self, x):
-    return jnp.interp(x, self.knots, self.values)
+    if self.values.ndim == 1:
+        return jnp.interp(x, self.knots, self.values)
+    # one jnp.interp per column, as a user would write it
+    return jax.vmap(lambda v: jnp.interp(x, self.knots, v), in_axes=-1, out_axes=-1)(self.values)
+
+
+def _per_table_time_values(self, t):
+    return {name: self.table(name)(t) for name in self.time_columns}
 
 
 def measure(label, study_file, controller, n):
@@ -86,6 +95,12 @@ def measure(label, study_file, controller, n):
         t_interp = best_time(eqx.filter_jit(lambda v: coefficients(v, flexible)), vehicle)
     finally:
         Schedule.__call__ = fused_call
+    grouped = LaunchVehicle.time_values
+    LaunchVehicle.time_values = _per_table_time_values  # one lookup per time table
+    try:
+        t_per_table = best_time(eqx.filter_jit(lambda v: coefficients(v, flexible)), vehicle)
+    finally:
+        LaunchVehicle.time_values = grouped
     per = lambda t: round(t / (n * STEPS) * 1e9, 1)  # noqa: E731
     return {
         "closed_loop": label,
@@ -96,9 +111,11 @@ def measure(label, study_file, controller, n):
         },
         "bound_cases_x_100s_per_s_heun_1ms_case_last": round(n * STEPS / t_last / 200_000, 1),
         "shared_coefficients_us_per_evaluation": {
-            "schedule_lookup": round(t_fused / STEPS * 1e6, 2),
+            "schedule_lookup_all_time_tables_at_once": round(t_fused / STEPS * 1e6, 2),
+            "schedule_lookup_per_time_table": round(t_per_table / STEPS * 1e6, 2),
             "jnp_interp": round(t_interp / STEPS * 1e6, 2),
             "ratio_interp_over_schedule": round(t_interp / t_fused, 2),
+            "ratio_per_table_over_at_once": round(t_per_table / t_fused, 2),
         },
     }
 

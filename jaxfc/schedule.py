@@ -67,9 +67,10 @@ class Schedule(eqx.Module):
         # The value is the sum of the ordinates weighted by the piecewise-linear "hat"
         # basis functions at x (exactly linear interpolation, clamped at the ends). Written
         # as a reduction it is computed once and read by every case of a batch: with
-        # ``jnp.interp`` (a binary-search while loop per lookup) or a gather, XLA either
-        # loops or re-does the lookup inside each per-case kernel, which costs more than
-        # the rest of the vector field (``benchmarks/bench_vector_field.py``).
+        # ``jnp.interp`` (a binary-search loop per lookup) or a gather, XLA either loops or
+        # re-does the lookup inside each per-case kernel. With one lookup per table that
+        # cost more than the rest of the vector field; with the vehicle's tables grouped
+        # into one multi-column lookup the two are close (``benchmarks/bench_vector_field.py``).
         k = self.knots
         x = jnp.clip(jnp.asarray(x, dtype=k.dtype), k[0], k[-1])[..., None]
         gap = k[1:] - k[:-1]
