@@ -30,9 +30,9 @@ from jaxfc.build import build_closed_loop
 from jaxfc.config import PROJECT_CONFIGS
 from jaxfc.schedule import Schedule
 from jaxfc.simulate import BatchedSystem
-from jaxfc.vehicles import LaunchVehicle
 from jaxfc.studies import with_controller
 from jaxfc.study_config import load_study
+from jaxfc.vehicles import LaunchVehicle
 
 STEPS = 2_000
 REPEATS = 5

@@ -61,9 +61,9 @@ class Schedule(eqx.Module):
     """
 
     knots: Float[Array, " n"]
-    values: Float[Array, "n *m"]
+    values: Float[Array, " n *m"]
 
-    def __call__(self, x: ArrayLike) -> Float[Array, "*m"]:
+    def __call__(self, x: ArrayLike) -> Float[Array, " *m"]:
         # The value is the sum of the ordinates weighted by the piecewise-linear "hat"
         # basis functions at x (exactly linear interpolation, clamped at the ends). Written
         # as a reduction it is computed once and read by every case of a batch: with

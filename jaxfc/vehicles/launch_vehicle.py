@@ -332,12 +332,8 @@ class LaunchVehicle(eqx.Module):
         mass = self.mass_factor * tv["mass"]
         inertia = self.inertia_factor * tv["pitch_inertia"]
         x_cg = tv["cg_station"]
-        lift_slope = (
-            q * self.reference_area * self.normal_force_factor * aero["normal_force_slope"]
-        )
-        drag = (
-            q * self.reference_area * self.axial_force_factor * aero["axial_force_coefficient"]
-        )
+        lift_slope = q * self.reference_area * self.normal_force_factor * aero["normal_force_slope"]
+        drag = q * self.reference_area * self.axial_force_factor * aero["axial_force_coefficient"]
         arm_aero = x_cg - aero["cp_station"]
         arm_control = self.gimbal_station - x_cg
         rigid = PitchCoefficients(
@@ -614,12 +610,17 @@ def load_launch_vehicle(path: str | Path) -> LaunchVehicle:
     slosh = bending = None
     if "slosh.time_s" in t:
         keys = _OPTIONAL_SECTIONS["slosh"][1:]
-        published.update({c: ("slosh.time_s", f"slosh.{k}") for c, k in zip(SLOSH_COLUMNS, keys)})
+        published.update(
+            {c: ("slosh.time_s", f"slosh.{k}") for c, k in zip(SLOSH_COLUMNS, keys, strict=True)}
+        )
         slosh = SloshModel()
     if "bending.time_s" in t:
         keys = _OPTIONAL_SECTIONS["bending"][1:]
         published.update(
-            {c: ("bending.time_s", f"bending.{k}") for c, k in zip(BENDING_COLUMNS, keys)}
+            {
+                c: ("bending.time_s", f"bending.{k}")
+                for c, k in zip(BENDING_COLUMNS, keys, strict=True)
+            }
         )
         bending = BendingMode(
             attitude_sensor_station=jnp.asarray(t["geometry.attitude_sensor_station_m"]),
