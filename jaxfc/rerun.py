@@ -4,6 +4,12 @@ The case is rebuilt from the study folder alone (``study.json`` holds the resolv
 study, base run and controllers), flown through the same batched code path as in the
 study, and written as a run folder under ``<study>/reruns/``; its metrics are compared
 with the stored ones.
+
+The metrics come from the study's own chunk program (the case alone), so they equal the
+stored ones bit for bit; the time histories come from a second flight of the case by
+the same code with recording switched on, a different compiled program whose metrics
+agree with the first to float32 rounding (XLA may fuse, and so round, the two programs
+differently).
 """
 
 from __future__ import annotations
@@ -51,8 +57,17 @@ def rerun_case(folder, case: int, controller: str | None = None) -> tuple[Path, 
         )
         runner = ChunkRunner(cfg, spec, 1, s.seed, table, devices=jax.local_devices()[:1])
         r, hist, values = runner.histories(np.array([case]))
+        exact = ChunkRunner(
+            with_controller(base, meta["controllers"][lab], save_history=False),
+            spec,
+            1,
+            s.seed,
+            table,
+            devices=jax.local_devices()[:1],
+        )
+        metrics = exact.run(np.array([case]))[0]
         one = SimulationResult(
-            {k: v[0] for k, v in r.metrics.items()},
+            {k: v[0] for k, v in metrics.items()},
             r.status[0],
             r.fail_time[0],
             {k: (v[0] if v.ndim > 1 else v) for k, v in hist.items()},

@@ -16,7 +16,7 @@ from jaxfc import dispersion as D
 from jaxfc import stats
 from jaxfc.config import ConfigError
 from jaxfc.montecarlo import read_results, run_study
-from jaxfc.study_config import load_study
+from jaxfc.study_config import build_spec, load_study
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BASE = os.path.join(ROOT, "configs", "runs", "ch2_wind_guidance.toml").replace("\\", "/")
@@ -339,3 +339,23 @@ def test_every_dispersable_quantity_changes_its_physical_field():
         leaves = jax.tree_util.tree_leaves(eqx.filter(changed, eqx.is_array))
         diff = [i for i, (a, b) in enumerate(zip(base_leaves, leaves, strict=True)) if not np.array_equal(a, b)]
         assert len(diff) >= 1, f"{name} changed nothing"
+
+
+def test_flexible_study_case_is_bit_for_bit_the_same_alone_and_in_a_chunk():
+    """The default study's loop (slosh, bending, sensor blend) over its full 100 s: case 17
+    flown alone equals case 17 inside a chunk of 8, to the bit (a short horizon would not
+    show a last-bit difference growing through the flight)."""
+    import jax
+
+    from jaxfc.config import PROJECT_CONFIGS
+    from jaxfc.montecarlo import ChunkRunner
+    from jaxfc.studies import with_controller
+
+    study, base, controllers = load_study(PROJECT_CONFIGS / "studies" / "default.toml")
+    cfg = with_controller(base, controllers["Adaptive PID, BLF"], save_history=False)
+    one_device = jax.local_devices()[:1]
+    alone = ChunkRunner(cfg, build_spec(study), 1, 0, devices=one_device).run(np.array([17]))
+    chunk = ChunkRunner(cfg, build_spec(study), 8, 0, devices=one_device).run(np.arange(14, 22))
+    for name, value in alone[0].items():
+        assert value[0].tobytes() == chunk[0][name][3].tobytes(), name
+    assert alone[1][0] == chunk[1][3]
