@@ -43,10 +43,13 @@ from .build import build_closed_loop
 from .dispersion import NOISE_STREAM, DispersionSpec, case_key
 from .metrics import Status, to_report_units
 from .runner import package_versions
-from .simulate import BatchedSystem, simulate
+from .simulate import BatchedSystem, SimulationResult, simulate
+
 from .studies import with_controller
 
-__all__ = ["run_study", "ChunkRunner", "read_results", "STATUS_NAMES"]
+__all__ = ["run_study", "ChunkRunner", "read_results", "STATUS_NAMES", "MIN_BATCH"]
+
+MIN_BATCH = 8  # cases per device below which a chunk is padded (see ChunkRunner)
 
 STATUS_NAMES = {int(s): s.name for s in Status}
 
@@ -81,7 +84,12 @@ class ChunkRunner:
                 f"study.chunk_size = {chunk_size}: must be a multiple of the {len(devices)} "
                 "devices it is sharded over"
             )
-        self.chunk_size = chunk_size
+        # XLA compiles a very small batch (a case alone, a pair) as different, narrower
+        # code, which may round differently in the last bit from the vector code of a
+        # larger one: a small chunk is flown padded with copies of its last case (given at
+        # run time, so XLA cannot see they are copies), at least MIN_BATCH per device, so
+        # a case is bit for bit the same alone and in any chunk.
+        self.chunk_size = max(chunk_size, MIN_BATCH * len(devices))
         self.mesh = Mesh(np.asarray(devices), ("cases",))
         self.sharding = NamedSharding(self.mesh, PartitionSpec("cases"))
         self.table = None if table is None else jnp.asarray(table)
@@ -108,10 +116,20 @@ class ChunkRunner:
 
     def histories(self, cases: np.ndarray, every: int = 1):
         """Time histories of ``cases`` (one batch, unsharded), every ``every``-th frame."""
+        n = len(cases)
+        padded = np.concatenate([cases, np.full(max(MIN_BATCH - n, 0), cases[-1])])
         fn = eqx.filter_jit(lambda loop, c: self._simulate(loop, c, True))
-        r, values = jax.block_until_ready(fn(self.loop, jnp.asarray(cases, jnp.int32)))
+        r, values = jax.block_until_ready(fn(self.loop, jnp.asarray(padded, jnp.int32)))
+        first = lambda tree: jax.tree_util.tree_map(lambda a: a[:n], tree)  # noqa: E731
+        r = SimulationResult(
+            first(r.metrics),
+            r.status[:n],
+            r.fail_time[:n],
+            {k: v if k == "t" else v[:n] for k, v in r.history.items()},
+            first(r.final_state),
+        )
         hist = {k: np.asarray(v)[..., ::every] for k, v in r.history.items()}
-        return r, hist, np.asarray(values)
+        return r, hist, np.asarray(values)[:n]
 
     def run(self, cases: np.ndarray):
         """Run up to ``chunk_size`` cases (padded); returns numpy arrays for those cases."""

@@ -19,6 +19,7 @@ lets a batch of cases run as one vectorised solve.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable
 from typing import Any
 
@@ -131,11 +132,15 @@ def simulate(
         system = system.case_last()  # inside the solve a batch is laid out case-last
     noise = system.sample_noise(key, num_frames)
     frames = jnp.arange(num_frames, dtype=jnp.result_type(float))
-    term = diffrax.ODETerm(lambda t, y, args: system.vector_field(t, y, args))
+    y0 = system.init()
+    flat, unflat = _flattener(y0, len(batch))
+    # The solver sees the state as one array: every leaf of a PyTree state costs the
+    # Runge-Kutta bookkeeping (stage buffers, tableau products) its own kernels per step.
+    term = diffrax.ODETerm(lambda t, y, args: flat(system.vector_field(t, unflat(y), args)))
     ode_solver = SOLVERS[solver]()
 
     def peak_fn(t, y, args):
-        return system.peak_signals(t, y)
+        return system.peak_signals(t, unflat(y))
 
     saveat = diffrax.SaveAt(
         subs=[diffrax.SubSaveAt(t1=True), diffrax.SubSaveAt(steps=True, fn=peak_fn)]
@@ -153,14 +158,14 @@ def simulate(
             t0,
             t0 + frame,
             dt,
-            y,
+            flat(y),
             args=meas,
             saveat=saveat,
             stepsize_controller=diffrax.ConstantStepSize(),
             max_steps=steps + 1,
             throw=False,
         )
-        y_end = jax.tree_util.tree_map(lambda a: a[-1], sol.ys[0])
+        y_end = unflat(sol.ys[0][-1])
         step_peaks = jnp.where(jnp.isfinite(sol.ys[1]), sol.ys[1], 0.0).max(axis=0)
         new_status = system.status(t0 + frame, y_end)
         ok = status == 0
@@ -179,7 +184,6 @@ def simulate(
 
     if checkpoint_frames:
         one_frame = jax.checkpoint(one_frame)
-    y0 = system.init()
     carry0 = (
         y0,
         jnp.zeros((len(PEAK_METRICS), *batch)),
@@ -195,6 +199,32 @@ def simulate(
             history = {k: v if k == "t" else jnp.moveaxis(v, -1, 0) for k, v in history.items()}
         y_final = jax.tree_util.tree_map(lambda a: jnp.moveaxis(a, -1, 0), y_final)
     return SimulationResult(metrics, status, fail_time, history, y_final)
+
+
+def _flattener(tree, batch_ndim: int):
+    """``(flat, unflat)``: a state PyTree to one array ``(size, *batch)`` and back.
+
+    The case axes are the trailing ``batch_ndim`` axes of every leaf (case-last), so each
+    leaf becomes a contiguous block of rows and ``unflat`` is slicing and reshaping only.
+    """
+    leaves, treedef = jax.tree_util.tree_flatten(tree)
+    batch = leaves[0].shape[leaves[0].ndim - batch_ndim :]
+    shapes = [leaf.shape[: leaf.ndim - batch_ndim] for leaf in leaves]
+    sizes = [math.prod(s) for s in shapes]
+    dtype = jnp.result_type(*leaves)
+
+    def flat(t):
+        parts = jax.tree_util.tree_leaves(t)
+        return jnp.concatenate([p.reshape(-1, *batch).astype(dtype) for p in parts])
+
+    def unflat(y):
+        out, start = [], 0
+        for shape, size, leaf in zip(shapes, sizes, leaves, strict=True):
+            out.append(y[start : start + size].reshape(*shape, *batch).astype(leaf.dtype))
+            start += size
+        return jax.tree_util.tree_unflatten(treedef, out)
+
+    return flat, unflat
 
 
 class BatchedSystem(eqx.Module):
