@@ -43,8 +43,7 @@ from .build import build_closed_loop
 from .dispersion import NOISE_STREAM, DispersionSpec, case_key
 from .metrics import Status, to_report_units
 from .runner import package_versions
-from .simulate import BatchedSystem, SimulationResult, simulate
-
+from .simulate import BatchedSystem, simulate
 from .studies import with_controller
 
 __all__ = ["run_study", "ChunkRunner", "read_results", "STATUS_NAMES", "MIN_BATCH"]
@@ -117,28 +116,26 @@ class ChunkRunner:
     def histories(self, cases: np.ndarray, every: int = 1):
         """Time histories of ``cases`` (one batch, unsharded), every ``every``-th frame."""
         n = len(cases)
-        padded = np.concatenate([cases, np.full(max(MIN_BATCH - n, 0), cases[-1])])
         fn = eqx.filter_jit(lambda loop, c: self._simulate(loop, c, True))
-        r, values = jax.block_until_ready(fn(self.loop, jnp.asarray(padded, jnp.int32)))
-        first = lambda tree: jax.tree_util.tree_map(lambda a: a[:n], tree)  # noqa: E731
-        r = SimulationResult(
-            first(r.metrics),
-            r.status[:n],
-            r.fail_time[:n],
-            {k: v if k == "t" else v[:n] for k, v in r.history.items()},
-            first(r.final_state),
-        )
+        r, values = jax.block_until_ready(fn(self.loop, _padded(cases, max(n, MIN_BATCH))))
+        r = r.first(n)
         hist = {k: np.asarray(v)[..., ::every] for k, v in r.history.items()}
         return r, hist, np.asarray(values)[:n]
 
     def run(self, cases: np.ndarray):
         """Run up to ``chunk_size`` cases (padded); returns numpy arrays for those cases."""
         n = len(cases)
-        padded = np.concatenate([cases, np.full(self.chunk_size - n, cases[-1])]).astype(np.int32)
-        sharded = jax.device_put(padded, self.sharding)
+        sharded = jax.device_put(_padded(cases, self.chunk_size), self.sharding)
         metrics, status, fail_time, values = jax.block_until_ready(self._fn(self.loop, sharded))
         metrics = {k: np.asarray(v)[:n] for k, v in metrics.items()}
         return metrics, np.asarray(status)[:n], np.asarray(fail_time)[:n], np.asarray(values)[:n]
+
+
+def _padded(cases: np.ndarray, size: int) -> np.ndarray:
+    """``cases`` followed by copies of its last case up to ``size`` (int32): copies given
+    at run time, which XLA cannot see are copies."""
+    cases = np.asarray(cases)
+    return np.concatenate([cases, np.full(size - len(cases), cases[-1])]).astype(np.int32)
 
 
 def _chunk_table(label, cases, metrics, status, fail_time, values, names) -> pa.Table:

@@ -62,6 +62,16 @@ class SimulationResult(eqx.Module):
     history: dict[str, Array] | None
     final_state: Any = None
 
+    def first(self, n: int) -> SimulationResult:
+        """The first ``n`` cases of a batch's result (``history["t"]`` is shared)."""
+        head = lambda tree: jax.tree_util.tree_map(lambda a: a[:n], tree)  # noqa: E731
+        hist = self.history
+        if hist is not None:
+            hist = {k: v if k == "t" else v[:n] for k, v in hist.items()}
+        return SimulationResult(
+            head(self.metrics), self.status[:n], self.fail_time[:n], hist, head(self.final_state)
+        )
+
 
 def frame_counts(t_final: float, dt: float, sample_period: float) -> tuple[int, int]:
     """``(num_frames, steps_per_frame)``; raises ``ValueError`` if they are not whole."""
@@ -110,9 +120,10 @@ def simulate(
     frame = system.sample_period
     batch = system.batch_shape if isinstance(system, BatchedSystem) else ()
     if batch == (1,):
-        # XLA compiles a batch of one as scalar code, which may round differently in the
-        # last bit from the vector code of any larger batch: fly two copies, so that a
-        # case run alone is bit for bit the same case in a chunk.
+        # XLA compiles a batch of one as scalar code: fly two copies, so that it is vector
+        # code like any batch. (XLA may still see that the copies are copies; a case is bit
+        # for bit the same alone and in a chunk when the batch is padded at run time, as
+        # jaxfc.montecarlo.ChunkRunner does.)
         twice = dataclasses.replace(
             system,
             params=jax.tree_util.tree_map(lambda a: jnp.concatenate([a, a]), system.params),
@@ -121,13 +132,7 @@ def simulate(
         r = simulate(
             twice, jnp.concatenate([key, key]), t_final, dt, solver, save_history, checkpoint_frames
         )
-        hist = r.history
-        if hist is not None:
-            hist = {k: v if k == "t" else v[:1] for k, v in hist.items()}
-        first = lambda tree: jax.tree_util.tree_map(lambda a: a[:1], tree)  # noqa: E731
-        return SimulationResult(
-            first(r.metrics), r.status[:1], r.fail_time[:1], hist, first(r.final_state)
-        )
+        return r.first(1)
     if batch:
         system = system.case_last()  # inside the solve a batch is laid out case-last
     noise = system.sample_noise(key, num_frames)

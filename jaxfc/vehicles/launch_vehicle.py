@@ -597,31 +597,22 @@ def load_launch_vehicle(path: str | Path) -> LaunchVehicle:
     t = _read_tables(data, path.name)
     t.update(_read_optional_tables(data, path.name))
 
-    # column name -> (knots key, values key) of the published table
-    published = {
-        "gimballed_thrust": ("propulsion.time_s", "propulsion.gimballed_thrust_N"),
-        "fixed_thrust": ("propulsion.time_s", "propulsion.fixed_thrust_N"),
-        "mass": ("mass_properties.time_s", "mass_properties.mass_kg"),
-        "pitch_inertia": ("mass_properties.time_s", "mass_properties.pitch_inertia_kg_m2"),
-        "cg_station": ("mass_properties.time_s", "mass_properties.cg_station_m"),
-        "velocity": ("trajectory.time_s", "trajectory.velocity_m_s"),
-        "altitude": ("trajectory.time_s", "trajectory.altitude_m"),
-    }
+    # column name -> (knots key, values key) of the published table, in column order
+    sources = [
+        (f"{section}.time_s", f"{section}.{key}")
+        for section in ("propulsion", "mass_properties", "trajectory")
+        for key in _SECTIONS[section][1:]
+    ]
+    published = dict(zip(TIME_COLUMNS, sources, strict=True))
     slosh = bending = None
+    for section, columns in (("slosh", SLOSH_COLUMNS), ("bending", BENDING_COLUMNS)):
+        if f"{section}.time_s" in t:
+            keys = _OPTIONAL_SECTIONS[section][1:]
+            sources = [(f"{section}.time_s", f"{section}.{k}") for k in keys]
+            published.update(zip(columns, sources, strict=True))
     if "slosh.time_s" in t:
-        keys = _OPTIONAL_SECTIONS["slosh"][1:]
-        published.update(
-            {c: ("slosh.time_s", f"slosh.{k}") for c, k in zip(SLOSH_COLUMNS, keys, strict=True)}
-        )
         slosh = SloshModel()
     if "bending.time_s" in t:
-        keys = _OPTIONAL_SECTIONS["bending"][1:]
-        published.update(
-            {
-                c: ("bending.time_s", f"bending.{k}")
-                for c, k in zip(BENDING_COLUMNS, keys, strict=True)
-            }
-        )
         bending = BendingMode(
             attitude_sensor_station=jnp.asarray(t["geometry.attitude_sensor_station_m"]),
             rate_sensor_station=jnp.asarray(t["geometry.rate_sensor_station_m"]),
