@@ -12,11 +12,15 @@ default step, Heun), thrust dispersed:
 For each, in the same run (every figure the best of a few passes: other work on the
 machine only ever adds time):
 
-* jaxfc: the study's chunk function (one compile; batched, inside-vmapped diffrax solve,
-  case-last layout, sharded over the local devices) at N = 256 and N = 4096 cases x 100 s
-  (chunks of 1024 cases per device);
+* jaxfc: the study's chunk function (one trace; batched, inside-vmapped diffrax solve,
+  case-last layout; each chunk sharded over the local devices, every device running the
+  same single-device program on its shard) at N = 256 and N = 4096 cases x 100 s (chunks
+  of 1024 cases per device);
+* the same chunk function as ONE SPMD-partitioned program over the sharded chunk (what
+  ``jax.jit`` does with a sharded input; bit for bit different from one device, see
+  ``jaxfc/montecarlo.py``), at N = 256;
 * a hand-written ``lax.scan`` Heun integrator of the same JAX vector field, batched the
-  same way (the floor for any JAX implementation);
+  same way and sharded over the same devices (the floor for any JAX implementation);
 * a hand-batched NumPy fixed-step Heun integrator (``numpy_reference.py``);
 * a per-case SciPy ``solve_ivp`` loop (RK45, max_step = dt, one call per frame).
 
@@ -143,8 +147,16 @@ def measure(name: str, quick: bool) -> dict:
     out["jaxfc"]["compiles_per_runner"] = runner.traces
 
     cases = jnp.arange(256)
-    values = runner.values(cases)
-    keys = jax.vmap(lambda i: D.case_key(0, i, D.NOISE_STREAM))(cases)
+    spmd = jax.jit(runner._chunk)
+    on_devices = jax.device_put(np.arange(256, dtype=np.int32), runner.sharding)
+    jax.block_until_ready(spmd(runner.loop, on_devices))
+    t_spmd = best_time(lambda: jax.block_until_ready(spmd(runner.loop, on_devices)))
+    out["jaxfc_one_spmd_program"] = {"cases_per_s_N256": round(256 / t_spmd, 1)}
+
+    values = jax.device_put(runner.values(cases), runner.sharding)
+    keys = jax.device_put(
+        jax.vmap(lambda i: D.case_key(0, i, D.NOISE_STREAM))(cases), runner.sharding
+    )
     scan_fn = eqx.filter_jit(lambda loop, v, k: hand_scan_batch(loop, v, k, spec.apply, tf, dt))
     iae_scan = jax.block_until_ready(scan_fn(runner.loop, values, keys))
     t_scan = best_time(lambda: jax.block_until_ready(scan_fn(runner.loop, values, keys)))
@@ -189,6 +201,9 @@ def measure(name: str, quick: bool) -> dict:
         "jaxfc_over_numpy_batched": round(j / out["numpy_batched"]["cases_per_s_N256"], 1),
         "jaxfc_over_scipy_per_case": round(j / out["scipy_solve_ivp_per_case"]["cases_per_s"], 0),
         "jaxfc_time_over_hand_scan_time": round(out["hand_lax_scan"]["cases_per_s_N256"] / j, 2),
+        "jaxfc_over_one_spmd_program": round(
+            j / out["jaxfc_one_spmd_program"]["cases_per_s_N256"], 2
+        ),
     }
     return out
 

@@ -1,14 +1,23 @@
 """Monte Carlo dispersion studies: chunked, sharded, resumable, one compile per controller.
 
-Execution. For each controller the study compiles ONE chunk function of fixed chunk
-size: case indices -> uniforms -> dispersed quantities -> a
+Execution. For each controller the study traces ONE chunk function of fixed size:
+case indices -> uniforms -> dispersed quantities -> a
 :class:`~jaxfc.simulate.BatchedSystem` -> one batched simulation -> per-case metrics,
-status and failure time. The chunk's case axis is sharded over all local devices with
-``jax.sharding`` (``XLA_FLAGS=--xla_force_host_platform_device_count=N`` gives N host
-devices on one CPU). The last chunk is padded with repeats of its last case, which are
-dropped. Because case ``i``'s numbers and noise come only from ``i`` (see
-:mod:`jaxfc.dispersion`), results do not depend on the chunk size, the device count or
-resumption.
+status and failure time. A chunk is placed on the local devices as one case-sharded
+array (``jax.sharding``; ``XLA_FLAGS=--xla_force_host_platform_device_count=N`` or
+``jax_num_cpu_devices`` gives N host devices on one CPU), and every device runs the
+same single-device program on its shard, all devices at once. The last chunk is padded
+with copies of its last case, which are dropped. Because case ``i``'s numbers and noise
+come only from ``i`` (see :mod:`jaxfc.dispersion`), results do not depend on the chunk
+size, the device count or resumption.
+
+Why not one SPMD-partitioned program over the devices: XLA's partitioned program is a
+different program, fused differently, and XLA's CPU code rounds by fusion (``a * b +
+c`` becomes one fused multiply-add only when both sit in one fusion), so its last bits
+differ from the single-device program's; over a 100 s flexible-vehicle flight those grow to ~1e-5 of
+the IAE and per-case results would depend on the device count. One single-device
+program per shard is bit for bit the same on any number of devices, and measured no
+slower (``benchmarks/bench_montecarlo.py`` runs it).
 
 Results. Each finished chunk is written as one Parquet file (pyarrow), under a temporary
 name and then renamed, so a study killed at any moment keeps every finished chunk and
@@ -26,6 +35,7 @@ from __future__ import annotations
 import json
 import os
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import equinox as eqx
@@ -89,11 +99,32 @@ class ChunkRunner:
         # run time, so XLA cannot see they are copies), at least MIN_BATCH per device, so
         # a case is bit for bit the same alone and in any chunk.
         self.chunk_size = max(chunk_size, MIN_BATCH * len(devices))
+        self.devices = tuple(devices)
         self.mesh = Mesh(np.asarray(devices), ("cases",))
         self.sharding = NamedSharding(self.mesh, PartitionSpec("cases"))
         self.table = None if table is None else jnp.asarray(table)
         self.traces = 0
+        # One single-device program, run on every device's shard (see the module notes).
         self._fn = jax.jit(self._chunk)
+        self._loops = None  # the closed loop, one copy per device
+
+    def _on_devices(self, sharded):
+        """``self._fn`` on every shard of ``sharded`` at once -> per-device outputs, in
+        case order. One trace; XLA compiles the same program once per device."""
+        shards = sorted(sharded.addressable_shards, key=lambda sh: sh.index[0].start)
+        if self._loops is None:
+            self._loops = {sh.device: jax.device_put(self.loop, sh.device) for sh in shards}
+            self._fn.trace(self._loops[shards[0].device], shards[0].data)  # trace once
+
+        def one(sh):
+            return jax.block_until_ready(self._fn(self._loops[sh.device], sh.data))
+
+        if len(shards) == 1:
+            return [one(shards[0])]
+        # Each device's execution releases the GIL: one host thread per device runs them
+        # concurrently.
+        with ThreadPoolExecutor(len(shards)) as pool:
+            return list(pool.map(one, shards))
 
     def values(self, cases):
         """Dispersed quantity values ``(len(cases), d)`` of the given case indices."""
@@ -126,9 +157,11 @@ class ChunkRunner:
         """Run up to ``chunk_size`` cases (padded); returns numpy arrays for those cases."""
         n = len(cases)
         sharded = jax.device_put(_padded(cases, self.chunk_size), self.sharding)
-        metrics, status, fail_time, values = jax.block_until_ready(self._fn(self.loop, sharded))
-        metrics = {k: np.asarray(v)[:n] for k, v in metrics.items()}
-        return metrics, np.asarray(status)[:n], np.asarray(fail_time)[:n], np.asarray(values)[:n]
+        outs = self._on_devices(sharded)
+        metrics, status, fail_time, values = jax.tree_util.tree_map(
+            lambda *parts: np.concatenate([np.asarray(p) for p in parts])[:n], *outs
+        )
+        return metrics, status, fail_time, values
 
 
 def _padded(cases: np.ndarray, size: int) -> np.ndarray:

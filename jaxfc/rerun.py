@@ -5,8 +5,9 @@ study, base run and controllers), flown through the same batched code path as in
 study, and written as a run folder under ``<study>/reruns/``; its metrics are compared
 with the stored ones.
 
-The metrics come from the study's own chunk program (the case alone), so they equal the
-stored ones bit for bit; the time histories come from a second flight of the case by
+The metrics come from the study's own chunk program (the case alone, on one device), so
+they equal the stored ones bit for bit (a case is the same alone, in any chunk and on any
+number of devices); the time histories come from a second flight of the case by
 the same code with recording switched on, a different compiled program whose metrics
 agree with the first to float32 rounding (XLA may fuse, and so round, the two programs
 differently).
