@@ -20,7 +20,8 @@ machine only ever adds time):
   ``jax.jit`` does with a sharded input; bit for bit different from one device, see
   ``jaxfc/montecarlo.py``), at N = 256;
 * a hand-written ``lax.scan`` Heun integrator of the same JAX vector field, batched the
-  same way and sharded over the same devices (the floor for any JAX implementation);
+  same way and sharded over the same devices (the floor for any JAX implementation), at
+  N = 256 and N = 4096 (chunks of the same size as jaxfc's);
 * a hand-batched NumPy fixed-step Heun integrator (``numpy_reference.py``);
 * a per-case SciPy ``solve_ivp`` loop (RK45, max_step = dt, one call per frame).
 
@@ -161,6 +162,20 @@ def measure(name: str, quick: bool) -> dict:
     iae_scan = jax.block_until_ready(scan_fn(runner.loop, values, keys))
     t_scan = best_time(lambda: jax.block_until_ready(scan_fn(runner.loop, values, keys)))
     out["hand_lax_scan"] = {"cases_per_s_N256": round(256 / t_scan, 1)}
+    if not quick:  # the same 4 096 cases as jaxfc's figure, in chunks of the same size
+        big_cases = [jnp.arange(k, k + big_chunk) for k in range(0, 4096, big_chunk)]
+        big_in = [
+            jax.device_put(
+                (big.values(c), jax.vmap(lambda i: D.case_key(0, i, D.NOISE_STREAM))(c)),
+                big.sharding,
+            )
+            for c in big_cases
+        ]
+        jax.block_until_ready(scan_fn(runner.loop, *big_in[0]))
+        t_big = best_time(
+            lambda: [jax.block_until_ready(scan_fn(runner.loop, *vk)) for vk in big_in], 2
+        )
+        out["hand_lax_scan"]["cases_per_s_N4096"] = round(4096 / t_big, 1)
 
     model = (FlexibleModel if cfg.vehicle.plant == "flexible" else Model)(runner.loop)
     frames = frame_counts(tf, dt, model.period)[0]
@@ -201,6 +216,16 @@ def measure(name: str, quick: bool) -> dict:
         "jaxfc_over_numpy_batched": round(j / out["numpy_batched"]["cases_per_s_N256"], 1),
         "jaxfc_over_scipy_per_case": round(j / out["scipy_solve_ivp_per_case"]["cases_per_s"], 0),
         "jaxfc_time_over_hand_scan_time": round(out["hand_lax_scan"]["cases_per_s_N256"] / j, 2),
+        **(
+            {}
+            if quick
+            else {
+                "jaxfc_time_over_hand_scan_time_N4096": round(
+                    out["hand_lax_scan"]["cases_per_s_N4096"] / out["jaxfc"]["cases_per_s_N4096"],
+                    2,
+                )
+            }
+        ),
         "jaxfc_over_one_spmd_program": round(
             j / out["jaxfc_one_spmd_program"]["cases_per_s_N256"], 2
         ),

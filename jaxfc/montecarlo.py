@@ -1,4 +1,4 @@
-"""Monte Carlo dispersion studies: chunked, sharded, resumable, one compile per controller.
+"""Monte Carlo dispersion studies: chunked, sharded, resumable, one trace per controller.
 
 Execution. For each controller the study traces ONE chunk function of fixed size:
 case indices -> uniforms -> dispersed quantities -> a
@@ -140,7 +140,7 @@ class ChunkRunner:
         return simulate(system, keys, run.t_final_s, run.dt_s, run.solver, save_history), values
 
     def _chunk(self, loop, cases):
-        self.traces += 1  # counts compilations (Python runs only while tracing)
+        self.traces += 1  # counts traces (Python runs only while tracing): one program per study
         r, values = self._simulate(loop, cases, False)
         return r.metrics, r.status, r.fail_time, values
 
