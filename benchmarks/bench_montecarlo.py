@@ -71,6 +71,11 @@ def hand_scan_batch(loop, values, keys, apply, t_final, dt):
     return hand_scan(BatchedSystem(loop, values, apply, values.shape[0]), keys, t_final, dt)
 
 
+def case_keys(cases):
+    """The study's per-case noise keys (seed 0) of ``cases``."""
+    return jax.vmap(lambda i: D.case_key(0, i, D.NOISE_STREAM))(cases)
+
+
 def best_time(fn, repeats=REPEATS):
     """Shortest wall time of ``repeats`` calls of ``fn()``: other work on the machine only
     ever adds time, so the minimum is the estimate of the cost."""
@@ -155,22 +160,14 @@ def measure(name: str, quick: bool) -> dict:
     out["jaxfc_one_spmd_program"] = {"cases_per_s_N256": round(256 / t_spmd, 1)}
 
     values = jax.device_put(runner.values(cases), runner.sharding)
-    keys = jax.device_put(
-        jax.vmap(lambda i: D.case_key(0, i, D.NOISE_STREAM))(cases), runner.sharding
-    )
+    keys = jax.device_put(case_keys(cases), runner.sharding)
     scan_fn = eqx.filter_jit(lambda loop, v, k: hand_scan_batch(loop, v, k, spec.apply, tf, dt))
     iae_scan = jax.block_until_ready(scan_fn(runner.loop, values, keys))
     t_scan = best_time(lambda: jax.block_until_ready(scan_fn(runner.loop, values, keys)))
     out["hand_lax_scan"] = {"cases_per_s_N256": round(256 / t_scan, 1)}
     if not quick:  # the same 4 096 cases as jaxfc's figure, in chunks of the same size
         big_cases = [jnp.arange(k, k + big_chunk) for k in range(0, 4096, big_chunk)]
-        big_in = [
-            jax.device_put(
-                (big.values(c), jax.vmap(lambda i: D.case_key(0, i, D.NOISE_STREAM))(c)),
-                big.sharding,
-            )
-            for c in big_cases
-        ]
+        big_in = [jax.device_put((big.values(c), case_keys(c)), big.sharding) for c in big_cases]
         jax.block_until_ready(scan_fn(runner.loop, *big_in[0]))
         t_big = best_time(
             lambda: [jax.block_until_ready(scan_fn(runner.loop, *vk)) for vk in big_in], 2

@@ -14,10 +14,10 @@ size, the device count or resumption.
 Why not one SPMD-partitioned program over the devices: XLA's partitioned program is a
 different program, fused differently, and XLA's CPU code rounds by fusion (``a * b +
 c`` becomes one fused multiply-add only when both sit in one fusion), so its last bits
-differ from the single-device program's; over a 100 s flexible-vehicle flight those grow to ~1e-5 of
-the IAE and per-case results would depend on the device count. One single-device
-program per shard is bit for bit the same on any number of devices, and measured no
-slower (``benchmarks/bench_montecarlo.py`` runs it).
+differ from the single-device program's; over a 100 s flexible-vehicle flight those
+grow to ~1e-5 of the IAE and per-case results would depend on the device count. One
+single-device program per shard is bit for bit the same on any number of devices and
+as fast (``benchmarks/bench_montecarlo.py`` times both).
 
 Results. Each finished chunk is written as one Parquet file (pyarrow), under a temporary
 name and then renamed, so a study killed at any moment keeps every finished chunk and

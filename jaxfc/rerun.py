@@ -57,7 +57,7 @@ def rerun_case(folder, case: int, controller: str | None = None) -> tuple[Path, 
             base, meta["controllers"][lab], save_history=True, name=f"case{case}-{_slug(lab)}"
         )
         runner = ChunkRunner(cfg, spec, 1, s.seed, table, devices=jax.local_devices()[:1])
-        r, hist, values = runner.histories(np.array([case]))
+        _, hist, values = runner.histories(np.array([case]))
         exact = ChunkRunner(
             with_controller(base, meta["controllers"][lab], save_history=False),
             spec,
@@ -66,11 +66,11 @@ def rerun_case(folder, case: int, controller: str | None = None) -> tuple[Path, 
             table,
             devices=jax.local_devices()[:1],
         )
-        metrics = exact.run(np.array([case]))[0]
+        metrics, status, fail_time, _ = exact.run(np.array([case]))
         one = SimulationResult(
             {k: v[0] for k, v in metrics.items()},
-            r.status[0],
-            r.fail_time[0],
+            status[0],
+            fail_time[0],
             {k: (v[0] if v.ndim > 1 else v) for k, v in hist.items()},
         )
         from .plots import single_run_figures
