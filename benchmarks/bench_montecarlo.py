@@ -30,6 +30,11 @@ linear in the horizon; the JSON says so), and checked to fly the same dynamics a
 Prints JSON with cases/s, ratios, compile time and peak memory. Run with
 ``XLA_FLAGS=--xla_force_host_platform_device_count=2`` to shard over both cores.
 
+Everything in the run, the hand scan included, is compiled with the XLA option jaxfc sets
+on import (``jaxfc/xla_setup.py``: loops compiled whole rather than kernel by kernel). A
+second, fresh process (``JAXFC_XLA_DEFAULTS=0``) then times jaxfc and the hand scan at
+N = 256 on the flexible loop without it, for the option's share.
+
     python benchmarks/bench_montecarlo.py [--quick] [--loops flexible,rigid]
 """
 
@@ -37,7 +42,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -52,6 +59,7 @@ from bench_simulate import hand_scan  # noqa: E402
 from numpy_reference import FlexibleModel, Model, numpy_batched, scipy_per_case  # noqa: E402
 
 from jaxfc import dispersion as D  # noqa: E402
+from jaxfc import xla_setup  # noqa: E402
 from jaxfc.config import PROJECT_CONFIGS, parse_config  # noqa: E402
 from jaxfc.montecarlo import ChunkRunner  # noqa: E402
 from jaxfc.simulate import BatchedSystem, frame_counts  # noqa: E402
@@ -64,6 +72,7 @@ STUDIES = {  # study file, the adaptive PID of its controller set
 }
 CHUNK_PER_DEVICE = 1024  # cases per device per compiled chunk for the N = 4096 figure
 REPEATS = 3  # every timing is the best of this many passes (the machine's noise is one-sided)
+REPEATS_N256 = 7  # rounds of the interleaved N = 256 comparison
 
 
 def hand_scan_batch(loop, values, keys, apply, t_final, dt):
@@ -87,26 +96,49 @@ def best_time(fn, repeats=REPEATS):
     return min(times)
 
 
-def throughput(cfg, spec, n_total, chunk, repeats=REPEATS, compile_time=True):
-    """(runner, compile s, cases/s over n_total cases in chunks, seconds) of jaxfc's
-    chunk runner, best of ``repeats`` passes over new cases; compile = first call minus
-    the best call of the same size (``None`` unless ``compile_time``)."""
+def best_times(fns: dict, repeats: int) -> dict:
+    """Shortest wall time of each of ``fns`` over ``repeats`` rounds that call them in turn:
+    interleaved, every program sees the same spells of a busy machine."""
+    times = {name: [] for name in fns}
+    for _ in range(repeats):
+        for name, fn in fns.items():
+            t0 = time.perf_counter()
+            fn()
+            times[name].append(time.perf_counter() - t0)
+    return {name: min(t) for name, t in times.items()}
+
+
+def compiled_runner(cfg, spec, chunk):
+    """(jaxfc's chunk runner, compile s): compile = first call minus the best call."""
     runner = ChunkRunner(cfg, spec, chunk, seed=0)
     t0 = time.perf_counter()
     runner.run(np.arange(chunk))
     first = time.perf_counter() - t0
-    single = None
-    if compile_time:
-        single = first - best_time(lambda: runner.run(np.arange(chunk, 2 * chunk)), 2)
-    start = iter(range(1, 10**6))
+    return runner, first - best_time(lambda: runner.run(np.arange(chunk, 2 * chunk)), 2)
+
+
+def new_cases_pass(runner, n_total):
+    """One pass of the runner over ``n_total`` cases in its chunks, new cases every call."""
+    start = iter(range(2, 10**6))
 
     def one_pass():
         k = next(start) * n_total
-        for j in range(n_total // chunk):
-            runner.run(np.arange(k + chunk * j, k + chunk * (j + 1)))
+        for j in range(0, n_total, runner.chunk_size):
+            runner.run(np.arange(k + j, k + j + runner.chunk_size))
 
-    total = best_time(one_pass, repeats)
-    return runner, single, n_total / total, total
+    return one_pass
+
+
+def ekf_config(cfg):
+    """``cfg`` with the EKF instead of the sensor blend (as ``tests/test_ekf_loop.py``)."""
+    ekf = cfg.to_dict()
+    ekf["estimator"] = {
+        "kind": "ekf",
+        "process_noise_si": [0.0, 0.002, 0.0, 0.002, 0.0, 0.02],
+        "initial_std_si": [0.001] * 6,
+    }
+    ekf["filter"] = {"kind": "none"}
+    return parse_config(ekf, source="flexible+ekf")
 
 
 def measure(name: str, quick: bool) -> dict:
@@ -123,56 +155,62 @@ def measure(name: str, quick: bool) -> dict:
         "dt_s": dt,
     }
 
-    runner, compile_s, rate, _ = throughput(cfg, spec, 256, 256)
-    out["jaxfc"] = {"compile_s": round(compile_s, 2), "cases_per_s_N256": round(rate, 1)}
-    big_chunk = CHUNK_PER_DEVICE * jax.local_device_count()
-    if not quick:
-        big, _, rate, total = throughput(cfg, spec, 4096, big_chunk, 2, False)
-        out["jaxfc"].update(
-            {
-                "chunk_size_N4096": big_chunk,
-                "N4096_seconds": round(total, 2),
-                "cases_per_s_N4096": round(rate, 1),
-            }
-        )
-        if name == "flexible":
-            ekf = cfg.to_dict()
-            ekf["estimator"] = {  # the EKF instead of the sensor blend (as tests/test_ekf_loop.py)
-                "kind": "ekf",
-                "process_noise_si": [0.0, 0.002, 0.0, 0.002, 0.0, 0.02],
-                "initial_std_si": [0.001] * 6,
-            }
-            ekf["filter"] = {"kind": "none"}
-            ekf_cfg = parse_config(ekf, source="flexible+ekf")
-            _, c_ekf, rate_ekf, total_ekf = throughput(ekf_cfg, spec, 4096, big_chunk, repeats=1)
-            out["jaxfc_with_ekf"] = {
-                "compile_s": round(c_ekf, 2),
-                "N4096_seconds": round(total_ekf, 2),
-                "cases_per_s_N4096": round(rate_ekf, 1),
-            }
-    out["jaxfc"]["compiles_per_runner"] = runner.traces
-
+    # N = 256: jaxfc, the same chunk function as one SPMD program, the hand scan.
+    runner, compile_s = compiled_runner(cfg, spec, 256)
+    traces = runner.traces  # the SPMD program below traces the chunk function once more
     cases = jnp.arange(256)
     spmd = jax.jit(runner._chunk)
     on_devices = jax.device_put(np.arange(256, dtype=np.int32), runner.sharding)
     jax.block_until_ready(spmd(runner.loop, on_devices))
-    t_spmd = best_time(lambda: jax.block_until_ready(spmd(runner.loop, on_devices)))
-    out["jaxfc_one_spmd_program"] = {"cases_per_s_N256": round(256 / t_spmd, 1)}
-
     values = jax.device_put(runner.values(cases), runner.sharding)
     keys = jax.device_put(case_keys(cases), runner.sharding)
     scan_fn = eqx.filter_jit(lambda loop, v, k: hand_scan_batch(loop, v, k, spec.apply, tf, dt))
     iae_scan = jax.block_until_ready(scan_fn(runner.loop, values, keys))
-    t_scan = best_time(lambda: jax.block_until_ready(scan_fn(runner.loop, values, keys)))
-    out["hand_lax_scan"] = {"cases_per_s_N256": round(256 / t_scan, 1)}
-    if not quick:  # the same 4 096 cases as jaxfc's figure, in chunks of the same size
+    t = best_times(
+        {
+            "jaxfc": new_cases_pass(runner, 256),
+            "spmd": lambda: jax.block_until_ready(spmd(runner.loop, on_devices)),
+            "scan": lambda: jax.block_until_ready(scan_fn(runner.loop, values, keys)),
+        },
+        REPEATS_N256,
+    )
+    out["jaxfc"] = {
+        "compile_s": round(compile_s, 2),
+        "cases_per_s_N256": round(256 / t["jaxfc"], 1),
+    }
+    out["jaxfc_one_spmd_program"] = {"cases_per_s_N256": round(256 / t["spmd"], 1)}
+    out["hand_lax_scan"] = {"cases_per_s_N256": round(256 / t["scan"], 1)}
+
+    if not quick:  # N = 4 096, jaxfc and the hand scan on the same cases in the same chunks
+        big_chunk = CHUNK_PER_DEVICE * jax.local_device_count()
+        big, _ = compiled_runner(cfg, spec, big_chunk)
         big_cases = [jnp.arange(k, k + big_chunk) for k in range(0, 4096, big_chunk)]
         big_in = [jax.device_put((big.values(c), case_keys(c)), big.sharding) for c in big_cases]
         jax.block_until_ready(scan_fn(runner.loop, *big_in[0]))
-        t_big = best_time(
-            lambda: [jax.block_until_ready(scan_fn(runner.loop, *vk)) for vk in big_in], 2
+        t = best_times(
+            {
+                "jaxfc": new_cases_pass(big, 4096),
+                "scan": lambda: [jax.block_until_ready(scan_fn(runner.loop, *vk)) for vk in big_in],
+            },
+            2,
         )
-        out["hand_lax_scan"]["cases_per_s_N4096"] = round(4096 / t_big, 1)
+        out["jaxfc"].update(
+            {
+                "chunk_size_N4096": big_chunk,
+                "N4096_seconds": round(t["jaxfc"], 2),
+                "cases_per_s_N4096": round(4096 / t["jaxfc"], 1),
+            }
+        )
+        out["hand_lax_scan"]["cases_per_s_N4096"] = round(4096 / t["scan"], 1)
+        if name == "flexible":
+            ekf, c_ekf = compiled_runner(ekf_config(cfg), spec, big_chunk)
+            total_ekf = best_time(new_cases_pass(ekf, 4096), 1)
+            out["jaxfc_with_ekf"] = {
+                "compile_s": round(c_ekf, 2),
+                "N4096_seconds": round(total_ekf, 2),
+                "cases_per_s_N4096": round(4096 / total_ekf, 1),
+            }
+    out["jaxfc"]["compiles_per_runner"] = traces
 
     model = (FlexibleModel if cfg.vehicle.plant == "flexible" else Model)(runner.loop)
     frames = frame_counts(tf, dt, model.period)[0]
@@ -230,17 +268,40 @@ def measure(name: str, quick: bool) -> dict:
     return out
 
 
+def without_xla_option() -> dict:
+    """jaxfc and the hand scan at N = 256 on the flexible loop in a fresh process without
+    jaxfc's XLA option (``JAXFC_XLA_DEFAULTS=0``, see ``jaxfc/xla_setup.py``)."""
+    flags = xla_setup.without_option(os.environ.get("XLA_FLAGS", ""))
+    env = dict(os.environ, JAXFC_XLA_DEFAULTS="0", XLA_FLAGS=flags)
+    cmd = [sys.executable, __file__, "--quick", "--loops", "flexible", "--no-compare"]
+    run = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
+    flex = json.loads(run.stdout)["flexible"]
+    return {
+        "xla_flags": flex["xla_flags"],
+        "jaxfc_cases_per_s_N256": flex["jaxfc"]["cases_per_s_N256"],
+        "hand_lax_scan_cases_per_s_N256": flex["hand_lax_scan"]["cases_per_s_N256"],
+        "jaxfc_time_over_hand_scan_time": flex["ratios"]["jaxfc_time_over_hand_scan_time"],
+    }
+
+
 def main():
     p = argparse.ArgumentParser()
     p.add_argument("--quick", action="store_true", help="N = 256 only, short alternatives")
     p.add_argument("--loops", default="flexible,rigid", help="comma list of flexible, rigid")
+    p.add_argument(
+        "--no-compare", action="store_true", help="skip the run without jaxfc's XLA option"
+    )
     a = p.parse_args()
     out = {"devices": [str(d) for d in jax.local_devices()]}
+    out["xla_flags"] = os.environ.get("XLA_FLAGS", "")
     for name in a.loops.split(","):
         if name not in STUDIES:
             p.error(f"--loops: unknown closed loop {name!r}; choose from {sorted(STUDIES)}")
         out[name] = measure(name, a.quick)
+        out[name]["xla_flags"] = out["xla_flags"]
     out["peak_rss_GB"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6, 2)
+    if not a.no_compare:
+        out["flexible_without_jaxfc_xla_option"] = without_xla_option()
     print(json.dumps(out, indent=2))
 
 

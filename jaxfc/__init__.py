@@ -4,7 +4,14 @@ The public surface is re-exported here; the larger subsystems are their own modu
 ``jaxfc.landing`` (the re-entry vehicle's approach and landing), ``jaxfc.tuning``
 (gradient tuning through the closed loop), ``jaxfc.montecarlo`` and ``jaxfc.dispersion``
 (dispersion studies), ``jaxfc.trim`` (6-DoF trim and linearisation).
+
+Importing jaxfc sets one XLA option for the CPU backend (see :mod:`jaxfc.xla_setup`):
+import it before JAX creates its first array.
 """
+
+from . import xla_setup as xla_setup  # sets XLA_FLAGS when imported: it must come first
+
+# isort: split
 
 from . import adaptation as adaptation
 from . import controllers as controllers

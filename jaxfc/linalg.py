@@ -79,9 +79,16 @@ def quadratic(
 
 
 def solve_small(a: Float[Array, "k k"], b: Float[Array, "k m"]) -> Float[Array, "k m"]:
-    """``a^-1 b`` for a small square ``a``: closed form (Cramer) for ``k <= 2``, else
-    ``jnp.linalg.solve``. Per case inside a batch, a 2x2 innovation covariance is then a few
-    elementwise operations rather than a batched LU factorisation call."""
+    """``a^-1 b`` for a small square ``a``: closed form (Cramer) for ``k <= 2``, Gaussian
+    elimination with partial pivoting unrolled into elementwise operations for
+    ``k <= 16``, else ``jnp.linalg.solve``.
+
+    Per case inside a batch, a 2x2 innovation covariance is then a few elementwise
+    operations rather than a batched LU factorisation call. Unrolled, a solve also stays
+    out of LAPACK: a LAPACK call inside a loop (the 9x9 Kronecker system of a Lyapunov
+    equation solved at every vector-field evaluation) is a library call XLA's CPU backend
+    cannot compile into the loop, so the whole loop runs kernel by kernel.
+    """
     k = a.shape[-1]
     if k == 1:
         return b / a[..., 0:1, 0:1]
@@ -94,20 +101,49 @@ def solve_small(a: Float[Array, "k k"], b: Float[Array, "k m"]) -> Float[Array, 
             ..., None
         ]
         return jnp.stack([row0, row1], axis=-2)
+    if k <= _UNROLL:
+        return _eliminate(a, b)
     return jnp.linalg.solve(a, b)
+
+
+def _eliminate(a, b):
+    """Gaussian elimination with partial pivoting over the static size ``k``: row swaps
+    are selects on the pivot's index, so it is elementwise code, batched or not."""
+    k = a.shape[-1]
+    rows = [jnp.concatenate([a[..., i, :], b[..., i, :]], axis=-1) for i in range(k)]
+    for c in range(k):
+        below = rows[c:]
+        size = jnp.stack([jnp.abs(r[..., c]) for r in below], axis=-1)
+        choice = jnp.argmax(size, axis=-1)[..., None]
+        pivot = below[0]
+        for j, r in enumerate(below[1:], start=1):
+            pivot = jnp.where(choice == j, r, pivot)
+        # The pivot row moves to c; row c takes the pivot row's place.
+        swapped = [jnp.where(choice == j, rows[c], r) for j, r in enumerate(below[1:], start=1)]
+        rows[c] = pivot
+        for j, r in enumerate(swapped, start=c + 1):
+            rows[j] = r - (r[..., c, None] / pivot[..., c, None]) * pivot
+    x = [None] * k
+    for i in reversed(range(k)):
+        rhs = rows[i][..., k:]
+        for j in range(i + 1, k):
+            rhs = rhs - rows[i][..., j, None] * x[j]
+        x[i] = rhs / rows[i][..., i, None]
+    return jnp.stack(x, axis=-2)
 
 
 def solve_lyapunov(a: Float[Array, "n n"], q: Float[Array, "n n"]) -> Float[Array, "n n"]:
     """Solve the continuous Lyapunov equation ``A^T P + P A = -Q`` for ``P`` (eq. 2.21).
 
     Uses the Kronecker form ``(I (x) A^T + A^T (x) I) vec(P) = -vec(Q)``, exact and
-    differentiable; meant for the small matrices of reference models (n <= ~10).
+    differentiable; meant for the small matrices of reference models (n <= ~10; the
+    ``n^2`` system is solved by :func:`solve_small`, unrolled up to n = 4).
     The result is symmetrised to remove round-off asymmetry.
     """
     n = a.shape[0]
     eye = jnp.eye(n, dtype=a.dtype)
     lhs = jnp.kron(eye, a.T) + jnp.kron(a.T, eye)
-    p = jnp.linalg.solve(lhs, -q.reshape(-1)).reshape(n, n)
+    p = solve_small(lhs, -q.reshape(-1, 1)).reshape(n, n)
     return 0.5 * (p + p.T)
 
 

@@ -16,8 +16,10 @@ different program, fused differently, and XLA's CPU code rounds by fusion (``a *
 c`` becomes one fused multiply-add only when both sit in one fusion), so its last bits
 differ from the single-device program's; over a 100 s flexible-vehicle flight those
 grow to ~1e-5 of the IAE and per-case results would depend on the device count. One
-single-device program per shard is bit for bit the same on any number of devices and
-as fast (``benchmarks/bench_montecarlo.py`` times both).
+single-device program per shard is bit for bit the same on any number of devices; with
+the flight's loops compiled whole (:mod:`jaxfc.xla_setup`) the partitioned program,
+compiled differently, runs about a fifth faster, a price we pay for the invariance
+(``benchmarks/bench_montecarlo.py`` times both).
 
 Results. Each finished chunk is written as one Parquet file (pyarrow), under a temporary
 name and then renamed, so a study killed at any moment keeps every finished chunk and

@@ -19,9 +19,8 @@ lets a batch of cases run as one vectorised solve.
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Callable
-from typing import Any
+from typing import Any, ClassVar
 
 import diffrax
 import equinox as eqx
@@ -31,14 +30,89 @@ from jaxtyping import Array, PRNGKeyArray
 
 from .metrics import INTEGRAL_METRICS, PEAK_METRICS
 
-__all__ = ["SimulationResult", "simulate", "SOLVERS", "frame_counts", "BatchedSystem"]
+__all__ = [
+    "SimulationResult",
+    "simulate",
+    "SOLVERS",
+    "frame_counts",
+    "BatchedSystem",
+    "FixedStepRK",
+    "RunningPeaks",
+]
 
-SOLVERS = {
+
+class FixedStepRK(diffrax.AbstractSolver):
+    """An explicit Runge-Kutta method for fixed steps, as a diffrax solver with its stages
+    unrolled: ``y1 = y0 + h sum_i b_i k_i``, each stage's combination written out term by
+    term over the state PyTree.
+
+    Numerically the method of its tableau (``FixedStepRK.of(diffrax.Heun)`` is Heun's
+    method, to rounding). diffrax's generic Runge-Kutta step, made for adaptive steps and
+    implicit stages as well, keeps the stages in a buffer, writes each stage into it and
+    combines them by tensor products with the tableau; for a batch of 128 cases per device
+    that costs about 15 % of a flexible-vehicle step (``benchmarks/bench_montecarlo.py``).
+    No error estimate (use it with ``ConstantStepSize``) and no first-same-as-last reuse:
+    meant for tableaux without it (Heun, midpoint, Ralston).
+    """
+
+    c: tuple[float, ...] = eqx.field(static=True)
+    a: tuple[tuple[float, ...], ...] = eqx.field(static=True)
+    b: tuple[float, ...] = eqx.field(static=True)
+    term_structure: ClassVar = diffrax.ODETerm
+    interpolation_cls: ClassVar = diffrax.LocalLinearInterpolation
+
+    @classmethod
+    def of(cls, method) -> FixedStepRK:
+        """The fixed-step version of a diffrax explicit Runge-Kutta method (its tableau)."""
+        t = method.tableau
+        diagonal = getattr(t, "a_diagonal", None)
+        if diagonal is not None and any(float(x) != 0.0 for x in diagonal):
+            raise ValueError(f"FixedStepRK: {method.__name__} is implicit; need an explicit method")
+        return cls(
+            tuple(float(x) for x in t.c),
+            tuple(tuple(float(x) for x in row) for row in t.a_lower),
+            tuple(float(x) for x in t.b_sol),
+        )
+
+    def order(self, terms):
+        return None
+
+    def init(self, terms, t0, t1, y0, args):
+        return None
+
+    def func(self, terms, t0, y0, args):
+        return terms.vf(t0, y0, args)
+
+    def step(self, terms, t0, t1, y0, args, solver_state, made_jump):
+        h = t1 - t0
+        ks = [terms.vf(t0, y0, args)]
+        for c, row in zip(self.c, self.a, strict=True):
+            ks.append(terms.vf(t0 + c * h, _combine(y0, h, row, ks), args))
+        y1 = _combine(y0, h, self.b, ks)
+        return y1, None, {"y0": y0, "y1": y1}, None, diffrax.RESULTS.successful
+
+
+def _combine(y0, h, weights, ks):
+    """``y0 + h sum_i w_i k_i`` leaf by leaf, zero weights left out."""
+
+    def leaf(y, *k):
+        terms = [w * ki for w, ki in zip(weights, k, strict=True) if w != 0.0]
+        if not terms:
+            return y
+        total = terms[0]
+        for term in terms[1:]:
+            total = total + term
+        return y + h * total
+
+    return jax.tree_util.tree_map(leaf, y0, *ks)
+
+
+SOLVERS = {  # name -> a diffrax solver
     "euler": diffrax.Euler,
-    "heun": diffrax.Heun,
-    "midpoint": diffrax.Midpoint,
-    "ralston": diffrax.Ralston,
-    "bosh3": diffrax.Bosh3,
+    "heun": lambda: FixedStepRK.of(diffrax.Heun),
+    "midpoint": lambda: FixedStepRK.of(diffrax.Midpoint),
+    "ralston": lambda: FixedStepRK.of(diffrax.Ralston),
+    "bosh3": diffrax.Bosh3,  # first-same-as-last: diffrax's step reuses the last stage
     "tsit5": diffrax.Tsit5,
 }
 
@@ -138,18 +212,20 @@ def simulate(
     noise = system.sample_noise(key, num_frames)
     frames = jnp.arange(num_frames, dtype=jnp.result_type(float))
     y0 = system.init()
-    flat, unflat = _flattener(y0, len(batch))
-    # The solver sees the state as one array: every leaf of a PyTree state costs the
-    # Runge-Kutta bookkeeping (stage buffers, tableau products) its own kernels per step.
-    term = diffrax.ODETerm(lambda t, y, args: flat(system.vector_field(t, unflat(y), args)))
+    # Each frame is solved over its own time, 0 to frame (static), from the frame's start
+    # time ``args[0]``: with traced end points diffrax checks their order at run time, by
+    # a host callback, which is a call XLA's CPU backend cannot compile into the loop.
+    term = diffrax.ODETerm(lambda t, y, args: system.vector_field(args[0] + t, y, args[1]))
     ode_solver = SOLVERS[solver]()
 
     def peak_fn(t, y, args):
-        return system.peak_signals(t, unflat(y))
+        return system.peak_signals(args[0] + t, y)
 
-    saveat = diffrax.SaveAt(
-        subs=[diffrax.SubSaveAt(t1=True), diffrax.SubSaveAt(steps=True, fn=peak_fn)]
-    )
+    # The running maxima over the steps ride in the solver's state: one running maximum
+    # per signal, where saving every step's signals (``SubSaveAt(steps=True)``) keeps a
+    # buffer of them to reduce afterwards.
+    ode_solver = RunningPeaks(ode_solver, peak_fn)
+    saveat = diffrax.SaveAt(t1=True, solver_state=True)
 
     def one_frame(carry, inputs):
         y, peaks, status, fail_time = carry
@@ -160,18 +236,18 @@ def simulate(
         sol = diffrax.diffeqsolve(
             term,
             ode_solver,
-            t0,
-            t0 + frame,
+            0.0,
+            frame,
             dt,
-            flat(y),
-            args=meas,
+            y,
+            args=(t0, meas),
             saveat=saveat,
             stepsize_controller=diffrax.ConstantStepSize(),
             max_steps=steps + 1,
             throw=False,
         )
-        y_end = unflat(sol.ys[0][-1])
-        step_peaks = jnp.where(jnp.isfinite(sol.ys[1]), sol.ys[1], 0.0).max(axis=0)
+        y_end = jax.tree_util.tree_map(lambda a: a[-1], sol.ys)
+        step_peaks = sol.solver_state[1]
         new_status = system.status(t0 + frame, y_end)
         ok = status == 0
         failing = ok & (new_status != 0)
@@ -206,30 +282,48 @@ def simulate(
     return SimulationResult(metrics, status, fail_time, history, y_final)
 
 
-def _flattener(tree, batch_ndim: int):
-    """``(flat, unflat)``: a state PyTree to one array ``(size, *batch)`` and back.
+class RunningPeaks(diffrax.AbstractWrappedSolver):
+    """A diffrax solver that steps as ``solver`` does and also carries, in its state, the
+    running elementwise maxima of ``fn(t1, y1, args)`` over the ends of its steps.
 
-    The case axes are the trailing ``batch_ndim`` axes of every leaf (case-last), so each
-    leaf becomes a contiguous block of rows and ``unflat`` is slicing and reshaping only.
+    Non-finite values of ``fn`` count as 0 (a diverging case is flagged by its status,
+    and its maxima stay those of the flight before); the maxima start at 0, so ``fn``
+    should be non-negative (magnitudes). Read them from ``sol.solver_state[1]`` with
+    ``SaveAt(solver_state=True)``. Meant for fixed steps: every step is accepted.
     """
-    leaves, treedef = jax.tree_util.tree_flatten(tree)
-    batch = leaves[0].shape[leaves[0].ndim - batch_ndim :]
-    shapes = [leaf.shape[: leaf.ndim - batch_ndim] for leaf in leaves]
-    sizes = [math.prod(s) for s in shapes]
-    dtype = jnp.result_type(*leaves)
 
-    def flat(t):
-        parts = jax.tree_util.tree_leaves(t)
-        return jnp.concatenate([p.reshape(-1, *batch).astype(dtype) for p in parts])
+    solver: diffrax.AbstractSolver
+    fn: Callable = eqx.field(static=True)
 
-    def unflat(y):
-        out, start = [], 0
-        for shape, size, leaf in zip(shapes, sizes, leaves, strict=True):
-            out.append(y[start : start + size].reshape(*shape, *batch).astype(leaf.dtype))
-            start += size
-        return jax.tree_util.tree_unflatten(treedef, out)
+    @property
+    def term_structure(self):
+        return self.solver.term_structure
 
-    return flat, unflat
+    @property
+    def interpolation_cls(self):  # pyright: ignore
+        return self.solver.interpolation_cls
+
+    def order(self, terms):
+        return self.solver.order(terms)
+
+    def strong_order(self, terms):
+        return self.solver.strong_order(terms)
+
+    def init(self, terms, t0, t1, y0, args):
+        shape = jax.eval_shape(self.fn, t1, y0, args)
+        return self.solver.init(terms, t0, t1, y0, args), jnp.zeros(shape.shape, shape.dtype)
+
+    def step(self, terms, t0, t1, y0, args, solver_state, made_jump):
+        state, peaks = solver_state
+        y1, y_error, dense_info, state, result = self.solver.step(
+            terms, t0, t1, y0, args, state, made_jump
+        )
+        value = self.fn(t1, y1, args)
+        peaks = jnp.maximum(peaks, jnp.where(jnp.isfinite(value), value, 0.0))
+        return y1, y_error, dense_info, (state, peaks), result
+
+    def func(self, terms, t0, y0, args):
+        return self.solver.func(terms, t0, y0, args)
 
 
 class BatchedSystem(eqx.Module):

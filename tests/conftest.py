@@ -3,6 +3,10 @@ import os
 # Tests run on CPU; keep XLA from grabbing every core's worth of threads per process.
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 
+# jaxfc sets its XLA option when imported, before JAX starts its backend: import it first,
+# so the tests run what users run (jaxfc.xla_setup).
+import jaxfc  # noqa: E402, F401, I001
+
 from pathlib import Path  # noqa: E402
 
 import pytest  # noqa: E402

@@ -118,6 +118,7 @@ def test_device_count_invariance_bit_for_bit(tmp_path, reference):
     study = _study(tmp_path, name="dev2")
     code = textwrap.dedent(
         f"""
+        import jaxfc  # first, as documented: it sets its XLA option before JAX starts
         import jax
         assert jax.device_count() == 2, jax.devices()
         from jaxfc.montecarlo import run_study
@@ -400,3 +401,25 @@ def test_flexible_study_is_bit_for_bit_the_same_on_one_and_two_devices(tmp_path)
     assert sorted(one.files) == sorted(two.files)
     for name in one.files:
         assert one[name].tobytes() == two[name].tobytes(), name
+
+
+def test_every_default_study_loop_is_free_of_library_and_host_calls():
+    """No LAPACK call and no host callback inside the flight's loops, for every autopilot
+    of the default study: XLA's CPU backend compiles such a loop whole rather than kernel
+    by kernel (``jaxfc.xla_setup``), which is about half of the study's speed."""
+    import jax
+    import jax.numpy as jnp
+
+    from jaxfc.config import PROJECT_CONFIGS
+    from jaxfc.montecarlo import ChunkRunner
+    from jaxfc.studies import with_controller
+
+    study, base, controllers = load_study(
+        PROJECT_CONFIGS / "studies" / "default.toml", ["run.t_final_s=0.1"]
+    )
+    for label, controller in controllers.items():
+        cfg = with_controller(base, controller, save_history=False)
+        runner = ChunkRunner(cfg, build_spec(study), 8, 0, devices=jax.local_devices()[:1])
+        cases = jnp.arange(8, dtype=jnp.int32)
+        text = jax.jit(runner._chunk).lower(runner.loop, cases).as_text()
+        assert "custom_call" not in text, label

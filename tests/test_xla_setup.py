@@ -1,0 +1,59 @@
+"""The XLA option jaxfc sets on import (jaxfc.xla_setup)."""
+
+import pytest
+
+from jaxfc import xla_setup
+
+ENTRY = f"{xla_setup.OPTION}={xla_setup.BYTES}"
+
+
+def test_option_is_added_to_xla_flags():
+    assert xla_setup.with_option("") == f"--xla_backend_extra_options={ENTRY}"
+    flags = "--xla_force_host_platform_device_count=2"
+    assert xla_setup.with_option(flags) == f"{flags} --xla_backend_extra_options={ENTRY}"
+
+
+def test_other_backend_options_are_kept_in_the_same_flag():
+    flags = "--xla_backend_extra_options=a=1 --xla_cpu_enable_fast_math=false"
+    got = xla_setup.with_option(flags)
+    assert got == f"--xla_backend_extra_options=a=1,{ENTRY} --xla_cpu_enable_fast_math=false"
+
+
+def test_without_option_undoes_with_option():
+    for flags in [
+        "",
+        "--xla_force_host_platform_device_count=2",
+        "--xla_backend_extra_options=a=1",
+    ]:
+        assert xla_setup.without_option(xla_setup.with_option(flags)) == flags
+
+
+def test_a_users_own_value_wins():
+    flags = f"--xla_backend_extra_options={xla_setup.OPTION}=2048"
+    assert xla_setup.with_option(flags) == flags
+    env = {"XLA_FLAGS": flags}
+    xla_setup.configure(env)
+    assert env == {"XLA_FLAGS": flags}
+
+
+def test_opt_out_leaves_the_environment_alone():
+    env = {"JAXFC_XLA_DEFAULTS": "0"}
+    xla_setup.configure(env)
+    assert env == {"JAXFC_XLA_DEFAULTS": "0"}
+
+
+def test_too_late_warns_and_leaves_the_environment_alone():
+    import jax
+
+    jax.devices()  # the backend has started: XLA_FLAGS would no longer be read
+    env = {}
+    with pytest.warns(UserWarning, match="import jaxfc first"):
+        xla_setup.configure(env)
+    assert env == {}
+
+
+@pytest.mark.skipif(__import__("os").environ.get("JAXFC_XLA_DEFAULTS") == "0", reason="opted out")
+def test_this_process_runs_with_the_option():
+    import os
+
+    assert ENTRY in os.environ.get("XLA_FLAGS", "")
