@@ -50,7 +50,8 @@ class FixedStepRK(diffrax.AbstractSolver):
     method, to rounding). diffrax's generic Runge-Kutta step, made for adaptive steps and
     implicit stages as well, keeps the stages in a buffer, writes each stage into it and
     combines them by tensor products with the tableau; for a batch of 128 cases per device
-    that costs about 15 % of a flexible-vehicle step (``benchmarks/bench_montecarlo.py``).
+    that costs about 15 % of a flexible-vehicle step (interleaved timing against this
+    solver; README, Benchmarks).
     No error estimate (use it with ``ConstantStepSize``) and no first-same-as-last reuse:
     meant for tableaux without it (Heun, midpoint, Ralston).
     """
