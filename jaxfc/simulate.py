@@ -28,6 +28,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, PRNGKeyArray
 
+from .linalg import _contract
 from .metrics import INTEGRAL_METRICS, PEAK_METRICS
 
 __all__ = [
@@ -98,12 +99,7 @@ def _combine(y0, h, weights, ks):
 
     def leaf(y, *k):
         terms = [w * ki for w, ki in zip(weights, k, strict=True) if w != 0.0]
-        if not terms:
-            return y
-        total = terms[0]
-        for term in terms[1:]:
-            total = total + term
-        return y + h * total
+        return y + h * _contract(terms) if terms else y
 
     return jax.tree_util.tree_map(leaf, y0, *ks)
 
