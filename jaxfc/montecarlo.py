@@ -18,8 +18,8 @@ differ from the single-device program's; over a 100 s flexible-vehicle flight th
 grow to ~1e-5 of the IAE and per-case results would depend on the device count. One
 single-device program per shard is bit for bit the same on any number of devices; with
 the flight's loops compiled whole (:mod:`jaxfc.xla_setup`) the partitioned program,
-compiled differently, runs about a fifth faster, a price we pay for the invariance
-(``benchmarks/bench_montecarlo.py`` times both).
+compiled differently, runs faster, a price we pay for the invariance
+(``benchmarks/bench_montecarlo.py`` times both; docs/benchmarks.md gives the figures).
 
 Results. Each finished chunk is written as one Parquet file (pyarrow), under a temporary
 name and then renamed, so a study killed at any moment keeps every finished chunk and

@@ -50,9 +50,8 @@ class FixedStepRK(diffrax.AbstractSolver):
     Numerically the method of its tableau (``FixedStepRK.of(diffrax.Heun)`` is Heun's
     method, to rounding). diffrax's generic Runge-Kutta step, made for adaptive steps and
     implicit stages as well, keeps the stages in a buffer, writes each stage into it and
-    combines them by tensor products with the tableau; for a batch of 128 cases per device
-    that costs about 15 % of a flexible-vehicle step (interleaved timing against this
-    solver; README, Benchmarks).
+    combines them by tensor products with the tableau, which costs a batch of cases more
+    per step than writing the combinations out (docs/benchmarks.md gives the figure).
     No error estimate (use it with ``ConstantStepSize``) and no first-same-as-last reuse:
     meant for tableaux without it (Heun, midpoint, Ralston).
     """

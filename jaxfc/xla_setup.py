@@ -6,7 +6,8 @@
 into one function, instead of running its body kernel by kernel with a dispatch per
 kernel; its default, 1 kB, leaves the loops of a batch of cases to kernel-by-kernel
 execution, where at the step sizes of a flight simulation the dispatches cost more than
-the arithmetic (``benchmarks/bench_montecarlo.py``: about twice the cases per second).
+the arithmetic (``benchmarks/bench_montecarlo.py`` measures the difference; docs/benchmarks.md
+gives the figures).
 Only loops free of library and host calls qualify, which is why jaxfc keeps those out of
 its loops (:func:`jaxfc.linalg.solve_small`, the frame-local time of
 :func:`jaxfc.simulate.simulate`).

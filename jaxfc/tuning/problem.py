@@ -77,8 +77,8 @@ class TuningProblem:
         train: the training :class:`CaseBatch`.
         t_final, dt, solver: the simulation's horizon (s), step (s) and solver.
         checkpoint_frames: rematerialise each frame in the reverse pass, so the gradient
-            stores only the per-frame carry (see :func:`~jaxfc.simulate.simulate`;
-            measured on 256 cases x 100 s: 26 % less peak memory for 18 % more time).
+            stores only the per-frame carry (see :func:`~jaxfc.simulate.simulate`): less
+            peak memory for more time (docs/benchmarks.md gives the figures).
     """
 
     loop: eqx.Module
