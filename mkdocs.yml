@@ -45,13 +45,14 @@ plugins:
             docstring_style: google
             docstring_options:
               warn_missing_types: false
+              warn_unknown_params: false
             show_source: false
             show_root_heading: true
             show_root_full_path: true
             members_order: source
             merge_init_into_class: true
             show_signature_annotations: false
-            filters: ["!^_"]
+            filters: public
 
 nav:
   - Home: index.md
