@@ -3,6 +3,8 @@
 * Figures: a page links ``figures/<path>.png``; the file served is
   ``experiments/results/<path>.png``, the committed output of the experiment that made it,
   so the documentation shows the committed results without copies of them in ``docs/``.
+* Docstrings: Sphinx roles (``:class:`~jaxfc.x.Y```) are shown as code (``Y``); the
+  API reference reads Google-style docstrings, in which such roles have no meaning.
 * Configuration reference: a line ``<!-- config-reference: module:Model [table] -->`` is
   replaced by tables of every key of the pydantic model ``Model`` (and of its sub-tables),
   read from the model itself, so the reference cannot drift from the code.
@@ -27,6 +29,7 @@ ROOT = Path(__file__).resolve().parents[2]
 RESULTS = ROOT / "experiments" / "results"
 FIGURE = re.compile(r"\]\((figures/[^)\s]+)\)")
 MARKER = re.compile(r"^<!-- config-reference: (\S+):(\w+)(?: (\S+))? -->$", re.M)
+ROLE = re.compile(r":(?:class|func|meth|mod|data|attr|exc|obj):<code>(~?)([^<]+)</code>")
 NAMES = re.compile(r"^<!-- config-names: (\S+):(\w+) -->$", re.M)
 
 
@@ -46,6 +49,14 @@ def on_files(files, config):
             raise PluginError(f"{uri}: no such file {source.relative_to(ROOT)}")
         files.append(File.generated(config, uri, abs_src_path=str(source)))
     return files
+
+
+def on_page_content(html, page, config, files):
+    def code(m):
+        target = m.group(2)
+        return f"<code>{target.rsplit('.', 1)[-1] if m.group(1) else target}</code>"
+
+    return ROLE.sub(code, html)
 
 
 # --------------------------------------------------------------------------------------
