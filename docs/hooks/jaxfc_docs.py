@@ -191,7 +191,7 @@ def _tag(model) -> tuple[str, str] | None:
     for key in ("kind", "dist"):
         f = model.model_fields.get(key)
         if f is not None and f.is_required() and typing.get_origin(f.annotation) is typing.Literal:
-            return key, " \\| ".join(f'"{v}"' for v in typing.get_args(f.annotation))
+            return key, " | ".join(f'"{v}"' for v in typing.get_args(f.annotation))
     return None
 
 
