@@ -7,7 +7,9 @@
   API reference reads Google-style docstrings, in which such roles have no meaning.
 * Configuration reference: a line ``<!-- config-reference: module:Model [table] -->`` is
   replaced by tables of every key of the pydantic model ``Model`` (and of its sub-tables),
-  read from the model itself, so the reference cannot drift from the code.
+  read from the model itself, so the reference cannot drift from the code; a line
+  ``<!-- config-names: module:REGISTRY -->`` by a table of a registry's names (dispersed
+  quantities, tunables, objective terms, metrics).
 """
 
 from __future__ import annotations
@@ -49,6 +51,11 @@ def on_files(files, config):
             raise PluginError(f"{uri}: no such file {source.relative_to(ROOT)}")
         files.append(File.generated(config, uri, abs_src_path=str(source)))
     return files
+
+
+# --------------------------------------------------------------------------------------
+# Docstrings
+# --------------------------------------------------------------------------------------
 
 
 def on_page_content(html, page, config, files):
