@@ -13,7 +13,9 @@
   (see :mod:`jaxfc.tuning.run`).
 
 Errors in a config are reported, with the field, the value and the rule, before
-anything is compiled, and exit with status 2.
+anything is compiled, and exit with status 2. Errors of a study folder's store (a
+damaged chunk, a failed write such as a full disk, a folder another study is writing
+into; see :mod:`jaxfc.store`) are reported naming the file and exit with status 3.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from importlib import resources
 from pathlib import Path
 
 from .config import ConfigError, load_config
+from .store import StoreError
 
 DEFAULT_CONFIG = "default_run.toml"
 
@@ -139,18 +142,37 @@ def main(argv: list[str] | None = None) -> int:
     p_mc.add_argument(
         "--out", default="studies", help="folder for study folders (default: studies)"
     )
-    p_mc.add_argument("--resume", action="store_true", help="continue an interrupted study")
+    p_mc.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue an interrupted study: fly the missing chunks, and re-fly any chunk "
+        "found damaged (its checksum or row count differs from its record; the damaged "
+        "file is kept in damaged/)",
+    )
     p_mc.add_argument(
         "--devices",
         type=int,
         default=None,
         help="CPU devices to shard the cases over (default: one per core)",
     )
-    p_rerun = argparse.ArgumentParser(prog="jaxfc mc rerun")
+    p_rerun = argparse.ArgumentParser(
+        prog="jaxfc mc rerun",
+        description="Re-fly one case of a study with full time histories and figures, and "
+        "compare its metrics with the stored ones. The stored chunk holding the case is "
+        "verified first; a damaged one is refused, naming it.",
+    )
     p_rerun.add_argument("study", help="study folder")
     p_rerun.add_argument("--case", type=int, required=True)
     p_rerun.add_argument("--controller", default=None, help="controller label (default: all)")
-    p_rep = sub.add_parser("report", help="write the report of a study folder")
+    p_rep = sub.add_parser(
+        "report",
+        help="write the report of a study folder",
+        description="Write report.md and its figures into a study folder. Every chunk is "
+        "verified against the checksum and row count recorded when it was written; a "
+        "damaged store (a truncated, changed or foreign chunk) is refused, naming each "
+        "damaged chunk, and `jaxfc mc STUDY --resume` repairs it. Stores written before "
+        "checksums were recorded are checked for readability, row counts and cases.",
+    )
     p_rep.add_argument("study", help="study folder")
     p_tune = sub.add_parser("tune", help="tune controller hyperparameters through the loop")
     p_tune.add_argument("config", help="tuning config (TOML), e.g. configs/tuning/*.toml")
@@ -172,6 +194,9 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, FileNotFoundError) as err:
         print(f"jaxfc: error: {err}", file=sys.stderr)
         return 2
+    except StoreError as err:
+        print(f"jaxfc: error: {err}", file=sys.stderr)
+        return 3
 
 
 if __name__ == "__main__":

@@ -22,20 +22,29 @@ compiled differently, runs about a fifth faster, a price we pay for the invarian
 (``benchmarks/bench_montecarlo.py`` times both).
 
 Results. Each finished chunk is written as one Parquet file (pyarrow), under a temporary
-name and then renamed, so a study killed at any moment keeps every finished chunk and
-``--resume`` recomputes only the missing ones. ``study.json`` holds the resolved study,
-its hash and the package versions; a resume refuses a study whose hash differs.
+name and then renamed, with a record of its row count and sha256 beside it
+(:mod:`jaxfc.store`), so a study killed at any moment keeps every finished chunk and
+``--resume`` recomputes only the missing ones, and re-flies any chunk found damaged
+(truncated, changed, copied in from another study), keeping the damaged file in
+``damaged/``. A write that fails (a full disk) leaves the finished chunks and no part of
+the failed one, and stops the study with a :class:`~jaxfc.store.StoreError`.
+``study.json`` holds the resolved study, its hash and the package versions; a resume
+refuses a study whose hash differs. A study holds ``study.lock`` in its folder while it
+runs: a second study into the same folder is refused with the holder's process id and
+host, and a lock left by a process that is gone is taken over.
 
 Across hosts. Run the same command on every host after ``jax.distributed.initialize()``
 (jaxfc calls it when ``JAXFC_DISTRIBUTED=1``, reading JAX's usual coordinator
 environment variables); process ``k`` of ``P`` takes chunks ``k, k + P, ...`` and writes
-them into the same (shared) study folder. No other scheduler is involved.
+them into the same (shared) study folder. No other scheduler is involved. The processes
+of one run share the folder's lock (:func:`jaxfc.store.run_id`).
 """
 
 from __future__ import annotations
 
 import json
 import os
+import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -45,7 +54,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pyarrow as pa
-import pyarrow.parquet as pq
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from tqdm import tqdm
 
@@ -56,6 +64,11 @@ from .dispersion import NOISE_STREAM, DispersionSpec, case_key
 from .metrics import Status, to_report_units
 from .runner import package_versions
 from .simulate import BatchedSystem, simulate
+from .store import StudyLock, quarantine, remove_stale_temporaries, store_meta, write_atomic
+from .store import check_store as _check_store
+from .store import read_results as read_results
+from .store import slug as _slug
+from .store import write_chunk as _write_chunk
 from .studies import with_controller
 
 __all__ = ["run_study", "ChunkRunner", "read_results", "STATUS_NAMES", "MIN_BATCH"]
@@ -63,10 +76,6 @@ __all__ = ["run_study", "ChunkRunner", "read_results", "STATUS_NAMES", "MIN_BATC
 MIN_BATCH = 8  # cases per device below which a chunk is padded (see ChunkRunner)
 
 STATUS_NAMES = {int(s): s.name for s in Status}
-
-
-def _slug(label: str) -> str:
-    return "".join(ch if ch.isalnum() else "_" for ch in label).strip("_").lower()
 
 
 class ChunkRunner:
@@ -185,12 +194,6 @@ def _chunk_table(label, cases, metrics, status, fail_time, values, names) -> pa.
     return pa.table(cols)
 
 
-def _write_atomic(table: pa.Table, path: Path) -> None:
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    pq.write_table(table, tmp)
-    os.replace(tmp, path)
-
-
 def _process_share():
     if os.environ.get("JAXFC_DISTRIBUTED") == "1":
         jax.distributed.initialize()
@@ -198,13 +201,28 @@ def _process_share():
 
 
 def run_study(path, out_root="studies", overrides=None, resume=False, progress=True) -> Path:
-    """Run (or resume) a study file; returns the study folder."""
+    """Run (or resume) a study file; returns the study folder.
+
+    The study holds the folder's lock (:class:`~jaxfc.store.StudyLock`) while it runs; a
+    folder held by another live study raises :class:`~jaxfc.store.StoreError` with the
+    holder's process id and host. With ``resume``, the finished chunks are verified
+    against their records first: damaged ones (named on stderr) are moved to
+    ``damaged/`` and flown again with the missing ones. A failed write raises
+    :class:`~jaxfc.store.StoreError` and leaves the finished chunks."""
+    rank, size = _process_share()  # before JAX starts its backend
     study, base, controllers = S.load_study(path, overrides)
     spec = S.build_spec(study)
     digest = S.study_hash(study, base, controllers)
     folder = Path(out_root) / study.study.name
+    folder.mkdir(parents=True, exist_ok=True)
+    with StudyLock(folder):
+        _run_locked(study, base, controllers, spec, digest, folder, resume, progress, rank, size)
+    return folder
+
+
+def _run_locked(study, base, controllers, spec, digest, folder, resume, progress, rank, size):
     meta_path = folder / "study.json"
-    if folder.exists() and not resume and any(folder.glob("results/*/*.parquet")):
+    if not resume and any(folder.glob("results/*/*.parquet")):
         raise C.ConfigError(
             f"study folder {folder} already holds results; pass --resume to continue it "
             "or choose another --out / study.name"
@@ -215,7 +233,16 @@ def run_study(path, out_root="studies", overrides=None, resume=False, progress=T
             raise C.ConfigError(
                 f"--resume: {folder} was made by a different study (hash {old['hash']}, now {digest})"
             )
-    folder.mkdir(parents=True, exist_ok=True)
+        remove_stale_temporaries(folder)
+        check = _check_store(folder, old)
+        # Each process repairs its own share of the chunks (see "Across hosts").
+        n_chunks = len(_plan(study))
+        for d in quarantine(check, lambda d: _owned(d.path, n_chunks, rank, size)):
+            print(
+                f"jaxfc: damaged chunk {d.path.relative_to(folder)} ({d.problem}): "
+                "moved to damaged/, flying it again",
+                file=sys.stderr,
+            )
     (folder / "results").mkdir(exist_ok=True)
     s = study.study
     table = spec.quasi_random_table(s.seed, s.cases) if s.sampling != "random" else None
@@ -227,13 +254,12 @@ def run_study(path, out_root="studies", overrides=None, resume=False, progress=T
         "dispersions": spec.summary(),
         "versions": package_versions(),
         "devices": [str(d) for d in jax.devices()],
+        "store": store_meta(),
     }
     if not meta_path.is_file():
-        tmp = meta_path.with_suffix(".json.tmp")
-        tmp.write_text(json.dumps(meta, indent=2))
-        os.replace(tmp, meta_path)
-    rank, size = _process_share()
-    chunks = [np.arange(i, min(i + s.chunk_size, s.cases)) for i in range(0, s.cases, s.chunk_size)]
+        text = json.dumps(meta, indent=2)
+        write_atomic(meta_path, lambda tmp: tmp.write_text(text), "study.json")
+    chunks = [np.arange(a, b) for a, b in _plan(study)]
     timings = {}
     for label, section in controllers.items():
         out_dir = folder / "results" / _slug(label)
@@ -254,9 +280,13 @@ def run_study(path, out_root="studies", overrides=None, resume=False, progress=T
         t_start = time.perf_counter()
         for j, cases in todo:
             metrics, status, fail_time, values = runner.run(cases)
-            _write_atomic(
+            _write_chunk(
                 _chunk_table(label, cases, metrics, status, fail_time, values, spec.names),
                 out_dir / f"chunk-{j:06d}.parquet",
+                digest,
+                label,
+                j,
+                cases,
             )
             bar.update(len(cases))
         bar.close()
@@ -265,21 +295,29 @@ def run_study(path, out_root="studies", overrides=None, resume=False, progress=T
             every = max(1, int(round(1.0 / (s.envelope_rate_hz * runner.loop.sample_period))))
             subset = np.arange(min(s.envelope_cases, s.cases))
             _, hist, _ = runner.histories(subset, every)
-            tmp = folder / "envelopes" / f".{_slug(label)}.npz.tmp.npz"
-            tmp.parent.mkdir(exist_ok=True)
-            np.savez_compressed(tmp, cases=subset, **hist)
-            os.replace(tmp, folder / "envelopes" / f"{_slug(label)}.npz")
+            (folder / "envelopes").mkdir(exist_ok=True)
+
+            def save(tmp, subset=subset, hist=hist):
+                with open(tmp, "wb") as f:
+                    np.savez_compressed(f, cases=subset, **hist)
+
+            write_atomic(folder / "envelopes" / f"{_slug(label)}.npz", save, "envelopes")
     if timings:
         log = folder / "timings.json"
         old = json.loads(log.read_text()) if log.is_file() else []
-        log.write_text(json.dumps(old + [timings], indent=2))
-    return folder
+        text = json.dumps(old + [timings], indent=2)
+        write_atomic(log, lambda tmp: tmp.write_text(text), "timings")
 
 
-def read_results(folder) -> pa.Table:
-    """All finished chunks of a study as one Arrow table, sorted by controller and case."""
-    files = sorted(Path(folder).glob("results/*/chunk-*.parquet"))
-    if not files:
-        raise C.ConfigError(f"{folder}: no results found")
-    t = pa.concat_tables([pq.read_table(f) for f in files])
-    return t.sort_by([("controller", "ascending"), ("case", "ascending")])
+def _plan(study) -> list[tuple[int, int]]:
+    s = study.study
+    return [(i, min(i + s.chunk_size, s.cases)) for i in range(0, s.cases, s.chunk_size)]
+
+
+def _owned(path: Path, n_chunks: int, rank: int, size: int) -> bool:
+    """Whether this process (``rank`` of ``size``) repairs the chunk file ``path``: the
+    one that flies that chunk; files that are no chunk of the study go to process 0."""
+    index = path.stem.removeprefix("chunk-")
+    if index.isdigit() and int(index) < n_chunks and path.name == f"chunk-{int(index):06d}.parquet":
+        return int(index) % size == rank
+    return rank == 0

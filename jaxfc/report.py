@@ -6,6 +6,17 @@ has too few cases for the claim), triage (worst cases and failing cases with the
 parameters) and the sensitivity ranking; the controllers compared on the same cases;
 figures: metric histograms and CDFs, metric against its most influential parameters,
 and percentile envelopes of time histories from the stored subset.
+
+A damaged store is refused: every chunk is verified against the record written with it
+(:mod:`jaxfc.store`), and if any is truncated, changed or copied in from another study
+the report is not written; a :class:`~jaxfc.store.StoreError` names each damaged chunk
+and what is wrong with it. We refuse rather than report on the intact chunks because the
+statistics, the tolerance bounds and the requirement verdicts are claims about the
+study's cases, and a store missing some of them for a reason nobody chose would make
+those claims about a different, unplanned sample; ``jaxfc mc STUDY --resume`` repairs
+the store by re-flying only the damaged chunks. A study not yet finished (chunks not
+flown) is reported on its finished chunks, and the report says how many cases are
+missing.
 """
 
 from __future__ import annotations
@@ -21,7 +32,8 @@ import numpy as np  # noqa: E402
 
 from . import stats  # noqa: E402
 from .metrics import UNITS  # noqa: E402
-from .montecarlo import _slug, read_results  # noqa: E402
+from .montecarlo import _slug  # noqa: E402
+from .store import check_store, load_meta, read_chunks  # noqa: E402
 
 __all__ = ["write_report"]
 
@@ -136,10 +148,15 @@ def _figures(data: dict, meta: dict, folder: Path, fig_dir: Path) -> list[str]:
 
 
 def write_report(folder: str | Path) -> Path:
-    """Write ``report.md`` (and ``figures/``) into the study folder; returns its path."""
+    """Write ``report.md`` (and ``figures/``) into the study folder; returns its path.
+
+    Refuses a damaged store (see the module notes): raises
+    :class:`~jaxfc.store.StoreError` naming every damaged chunk, and writes nothing."""
     folder = Path(folder)
-    meta = json.loads((folder / "study.json").read_text())
-    table = read_results(folder)
+    meta = load_meta(folder)
+    check = check_store(folder, meta)
+    check.raise_if_damaged("no report is written from a damaged store")
+    table = read_chunks(check)
     labels = list(meta["controllers"])
     data = {
         lab: _columns(table, lab) for lab in labels if lab in set(table["controller"].to_pylist())
@@ -152,6 +169,18 @@ def write_report(folder: str | Path) -> Path:
         f"`{meta['base']['run']['name']}` ({meta['base']['vehicle']['plant']} plant, "
         f"{meta['base']['run']['t_final_s']:g} s at {meta['base']['run']['dt_s']:g} s). Study hash `{meta['hash']}`.\n"
     )
+    plan = meta["study"]["study"]
+    unflown = {
+        lab: sum(min(plan["chunk_size"], plan["cases"] - j * plan["chunk_size"]) for j in missing)
+        for lab, missing in check.missing.items()
+        if missing
+    }
+    if unflown:
+        out.append(
+            "**Incomplete study**: not yet flown: "
+            + ", ".join(f"{n} cases of {lab}" for lab, n in unflown.items())
+            + " (`jaxfc mc STUDY --resume` flies them).\n"
+        )
     out.append("## Dispersions\n")
     out.append(
         _md_table(

@@ -11,11 +11,15 @@ number of devices); the time histories come from a second flight of the case by
 the same code with recording switched on, a different compiled program whose metrics
 agree with the first to float32 rounding (XLA may fuse, and so round, the two programs
 differently).
+
+The stored chunk that holds the case is verified first (:mod:`jaxfc.store`): if it is
+damaged (truncated, changed, copied in from another study), the rerun is refused with a
+:class:`~jaxfc.store.StoreError` naming it, rather than compared with numbers that are
+not the study's; ``--resume`` repairs it. Other chunks are not read.
 """
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import jax
@@ -25,9 +29,10 @@ import pyarrow.compute as pc
 from . import config as C
 from . import study_config as S
 from .metrics import to_report_units
-from .montecarlo import ChunkRunner, _slug, read_results
+from .montecarlo import ChunkRunner, _slug
 from .runner import write_run_folder
 from .simulate import SimulationResult
+from .store import check_store, load_meta, read_chunks
 from .studies import with_controller
 
 __all__ = ["rerun_case"]
@@ -35,10 +40,9 @@ __all__ = ["rerun_case"]
 
 def rerun_case(folder, case: int, controller: str | None = None) -> tuple[Path, dict]:
     folder = Path(folder)
-    meta_path = folder / "study.json"
-    if not meta_path.is_file():
+    if not (folder / "study.json").is_file():
         raise C.ConfigError(f"{folder}: not a study folder (no study.json)")
-    meta = json.loads(meta_path.read_text())
+    meta = load_meta(folder)
     study = S.parse_study(meta["study"], "study.json")
     if not 0 <= case < study.study.cases:
         raise C.ConfigError(f"--case {case}: the study has cases 0..{study.study.cases - 1}")
@@ -50,7 +54,10 @@ def rerun_case(folder, case: int, controller: str | None = None) -> tuple[Path, 
     spec = S.build_spec(study)
     s = study.study
     table = spec.quasi_random_table(s.seed, s.cases) if s.sampling != "random" else None
-    stored = read_results(folder)
+    # The stored chunk of the case, verified, for every controller re-flown.
+    check = check_store(folder, meta, {lab: {case // s.chunk_size} for lab in labels})
+    check.raise_if_damaged(f"case {case} is not re-flown against a damaged chunk")
+    stored = read_chunks(check) if any(check.intact.values()) else None
     diffs, out = {}, None
     for lab in labels:
         cfg = with_controller(
@@ -83,6 +90,8 @@ def rerun_case(folder, case: int, controller: str | None = None) -> tuple[Path, 
             {"study": s.name, "case": case, "controller": lab, "parameters": params},
             figures=lambda res, d, t=cfg.run.name: single_run_figures(res, d, title=t),
         )
+        if stored is None:
+            continue
         row = stored.filter(
             pc.and_(pc.equal(stored["controller"], lab), pc.equal(stored["case"], case))
         )
