@@ -166,7 +166,7 @@ def main(argv: list[str] | None = None) -> int:
     p_rerun.add_argument("--controller", default=None, help="controller label (default: all)")
     p_rep = sub.add_parser(
         "report",
-        help="write the report of a study folder",
+        help="write the report of a study folder (a damaged store is refused, naming the chunks)",
         description="Write report.md and its figures into a study folder. Every chunk is "
         "verified against the checksum and row count recorded when it was written; a "
         "damaged store (a truncated, changed or foreign chunk) is refused, naming each "

@@ -37,8 +37,9 @@ whose holder is gone (same host, process no longer running, or its process id no
 belongs to a newer process) is taken over. Processes that share a folder by design give
 the same run id and share the lock: every process of one ``JAXFC_DISTRIBUTED=1`` run
 (the run id is the coordinator's address and the process count), or processes given the
-same ``JAXFC_RUN_ID``. A lock held from another host cannot be checked from here; the
-message says how to remove it if that study is gone.
+same ``JAXFC_RUN_ID``; the process that took the lock removes it when it finishes. A
+lock held from another host cannot be checked from here; the message says how to remove
+it if that study is gone.
 """
 
 from __future__ import annotations
@@ -185,10 +186,11 @@ def write_chunk(
         if not path.is_file():
             rec.unlink(missing_ok=True)
         if isinstance(err, OSError):
+            fix = "free space" if err.errno == errno.ENOSPC else "fix the cause"
             raise StoreError(
                 f"writing chunk {chunk} of {controller!r} ({path}) failed: {_reason(err)}. "
-                "The store keeps its finished chunks and no part of this one; free the "
-                "space and continue the study with --resume"
+                f"The store keeps its finished chunks and no part of this one; {fix} and "
+                "continue the study with --resume"
             ) from err
         raise
 
@@ -419,7 +421,8 @@ def run_id() -> str:
 
 
 def _start_time(pid: int) -> str | None:
-    """The process's start time (Linux ``/proc``), which tells a reused pid apart."""
+    """``state:start time`` of a process (Linux ``/proc``): the start time tells a reused
+    pid apart, the state a finished process not yet reaped (``Z``)."""
     try:
         stat = Path(f"/proc/{pid}/stat").read_text()
     except OSError:
