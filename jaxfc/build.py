@@ -46,10 +46,18 @@ __all__ = [
 _f = functools.partial(jnp.asarray, dtype=float)
 
 
-@functools.lru_cache(maxsize=16)
 def load_vehicle_cached(path: str) -> LaunchVehicle:
-    """Load (once per process) a vehicle file."""
+    """Load (once per process and precision) a vehicle file: a vehicle loaded for a
+    float32 run is not reused inside ``jax.enable_x64`` (``run.precision = "float64"``)."""
+    return _load_vehicle(path, jax.dtypes.canonicalize_dtype(np.float64) == np.float64)
+
+
+@functools.lru_cache(maxsize=16)
+def _load_vehicle(path: str, x64: bool) -> LaunchVehicle:
     return load_launch_vehicle(path)
+
+
+load_vehicle_cached.cache_clear = _load_vehicle.cache_clear
 
 
 def build_vehicle(cfg: C.RunConfig) -> tuple[LaunchVehicle, LaunchVehicle]:

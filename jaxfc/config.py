@@ -63,6 +63,9 @@ class RunSection(_Strict):
     solver: Literal["euler", "heun", "midpoint", "ralston", "bosh3", "tsit5"] = "heun"
     seed: Annotated[int, Field(ge=0)] = 0
     save_history: bool = True
+    # Floating-point precision of the flight (jax.enable_x64 while building and flying):
+    # "float64" for long horizons or for verification.
+    precision: Literal["float32", "float64"] = "float32"
 
 
 class VehicleSection(_Strict):
@@ -616,6 +619,8 @@ def resolve_vehicle_path(name: str, relative_to: Path | None = None) -> Path:
 def config_hash(cfg: RunConfig) -> str:
     """SHA-256 of the resolved config and the vehicle file's contents (hex, 16 chars)."""
     d = cfg.to_dict()
+    if d["run"]["precision"] == "float32":  # the default hashes as before the option existed
+        del d["run"]["precision"]
     vehicle_bytes = Path(cfg.vehicle.file).read_bytes() if Path(cfg.vehicle.file).is_file() else b""
     d["vehicle"] = {**d["vehicle"], "file": Path(cfg.vehicle.file).name}
     h = hashlib.sha256(json.dumps(d, sort_keys=True).encode())

@@ -33,6 +33,12 @@ refuses a study whose hash differs. A study holds ``study.lock`` in its folder w
 runs: a second study into the same folder is refused with the holder's process id and
 host, and a lock left by a process that is gone is taken over.
 
+Precision. A study flies in its base run's ``run.precision``: ``"float32"`` (the
+default) or ``"float64"`` (for long horizons or verification), the chunk program built,
+traced and run inside ``jax.enable_x64``. The precision is part of the study hash (a
+float32 study hashes as before the option existed), and ``--resume`` refuses to fly a
+study's remaining chunks in another precision than its finished ones.
+
 Across hosts. Run the same command on every host after ``jax.distributed.initialize()``
 (jaxfc calls it when ``JAXFC_DISTRIBUTED=1``, reading JAX's usual coordinator
 environment variables); process ``k`` of ``P`` takes chunks ``k, k + P, ...`` and writes
@@ -93,7 +99,11 @@ class ChunkRunner:
         self.cfg = base
         self.spec = spec
         self.seed = seed
-        self.loop = build_closed_loop(base)
+        # run.precision: everything is built, traced and run inside this (thread-local)
+        # setting, so a float64 study's program is float64 throughout.
+        self.x64 = base.run.precision == "float64"
+        with self.precision():
+            self.loop = build_closed_loop(base)
         if devices is None:
             # As many local devices as divide the chunk evenly (all of them, for the usual
             # power-of-two chunks on a power-of-two number of cores).
@@ -113,11 +123,16 @@ class ChunkRunner:
         self.devices = tuple(devices)
         self.mesh = Mesh(np.asarray(devices), ("cases",))
         self.sharding = NamedSharding(self.mesh, PartitionSpec("cases"))
-        self.table = None if table is None else jnp.asarray(table)
+        with self.precision():
+            self.table = None if table is None else jnp.asarray(table)
         self.traces = 0
         # One single-device program, run on every device's shard (see the module notes).
         self._fn = jax.jit(self._chunk)
         self._loops = None  # the closed loop, one copy per device
+
+    def precision(self):
+        """The context ``run.precision`` asks for (``jax.enable_x64``)."""
+        return jax.enable_x64(self.x64)
 
     def _on_devices(self, sharded):
         """``self._fn`` on every shard of ``sharded`` at once -> per-device outputs, in
@@ -128,7 +143,8 @@ class ChunkRunner:
             self._fn.trace(self._loops[shards[0].device], shards[0].data)  # trace once
 
         def one(sh):
-            return jax.block_until_ready(self._fn(self._loops[sh.device], sh.data))
+            with self.precision():  # per thread: JAX's setting is thread-local
+                return jax.block_until_ready(self._fn(self._loops[sh.device], sh.data))
 
         if len(shards) == 1:
             return [one(shards[0])]
@@ -139,12 +155,15 @@ class ChunkRunner:
 
     def values(self, cases):
         """Dispersed quantity values ``(len(cases), d)`` of the given case indices."""
-        cases = jnp.asarray(cases)
+        with self.precision():
+            return self._values(jnp.asarray(cases))
+
+    def _values(self, cases):
         u = self.spec.uniforms(self.seed, cases) if self.table is None else self.table[cases]
         return jax.vmap(self.spec.transform)(u)
 
     def _simulate(self, loop, cases, save_history: bool):
-        values = self.values(cases)
+        values = self._values(cases)
         keys = jax.vmap(lambda i: case_key(self.seed, i, NOISE_STREAM))(cases)
         system = BatchedSystem(loop, values, self.spec.apply, len(cases))
         run = self.cfg.run
@@ -159,7 +178,8 @@ class ChunkRunner:
         """Time histories of ``cases`` (one batch, unsharded), every ``every``-th frame."""
         n = len(cases)
         fn = eqx.filter_jit(lambda loop, c: self._simulate(loop, c, True))
-        r, values = jax.block_until_ready(fn(self.loop, _padded(cases, max(n, MIN_BATCH))))
+        with self.precision():
+            r, values = jax.block_until_ready(fn(self.loop, _padded(cases, max(n, MIN_BATCH))))
         r = r.first(n)
         hist = {k: np.asarray(v)[..., ::every] for k, v in r.history.items()}
         return r, hist, np.asarray(values)[:n]
@@ -167,8 +187,9 @@ class ChunkRunner:
     def run(self, cases: np.ndarray):
         """Run up to ``chunk_size`` cases (padded); returns numpy arrays for those cases."""
         n = len(cases)
-        sharded = jax.device_put(_padded(cases, self.chunk_size), self.sharding)
-        outs = self._on_devices(sharded)
+        with self.precision():
+            sharded = jax.device_put(_padded(cases, self.chunk_size), self.sharding)
+            outs = self._on_devices(sharded)
         metrics, status, fail_time, values = jax.tree_util.tree_map(
             lambda *parts: np.concatenate([np.asarray(p) for p in parts])[:n], *outs
         )
@@ -229,6 +250,14 @@ def _run_locked(study, base, controllers, spec, digest, folder, resume, progress
         )
     if resume and meta_path.is_file():
         old = json.loads(meta_path.read_text())
+        flown = old["base"]["run"].get("precision", "float32")
+        if flown != base.run.precision:
+            raise C.ConfigError(
+                f"--resume: {folder} was flown with run.precision = {flown!r}; "
+                f"run.precision = {base.run.precision!r} cannot be mixed into it (all of a "
+                f"study's cases are flown in one precision): resume with "
+                f"run.precision={flown}, or start a new study (another --out or study.name)"
+            )
         if old["hash"] != digest:
             raise C.ConfigError(
                 f"--resume: {folder} was made by a different study (hash {old['hash']}, now {digest})"

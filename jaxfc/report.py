@@ -167,7 +167,8 @@ def write_report(folder: str | Path) -> Path:
     out.append(
         f"{s['cases']} cases per controller, seed {s['seed']}, {s['sampling']} sampling, base run "
         f"`{meta['base']['run']['name']}` ({meta['base']['vehicle']['plant']} plant, "
-        f"{meta['base']['run']['t_final_s']:g} s at {meta['base']['run']['dt_s']:g} s). Study hash `{meta['hash']}`.\n"
+        f"{meta['base']['run']['t_final_s']:g} s at {meta['base']['run']['dt_s']:g} s, "
+        f"{meta['base']['run'].get('precision', 'float32')}). Study hash `{meta['hash']}`.\n"
     )
     plan = meta["study"]["study"]
     unflown = {

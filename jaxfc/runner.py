@@ -65,13 +65,16 @@ _simulate_jit = eqx.filter_jit(simulate)
 
 
 def simulate_config(cfg: C.RunConfig, case: int = 0, save_history: bool | None = None):
-    """Build and simulate one config; returns ``(closed_loop, SimulationResult)``."""
-    loop = build_closed_loop(cfg)
+    """Build and simulate one config; returns ``(closed_loop, SimulationResult)``, in
+    the config's ``run.precision`` (float64 inside ``jax.enable_x64``)."""
     save = cfg.run.save_history if save_history is None else save_history
-    result = _simulate_jit(
-        loop, case_key(cfg.run.seed, case), cfg.run.t_final_s, cfg.run.dt_s, cfg.run.solver, save
-    )
-    return loop, jax.block_until_ready(result)
+    with jax.enable_x64(cfg.run.precision == "float64"):
+        loop = build_closed_loop(cfg)
+        run = cfg.run
+        result = _simulate_jit(
+            loop, case_key(run.seed, case), run.t_final_s, run.dt_s, run.solver, save
+        )
+        return loop, jax.block_until_ready(result)
 
 
 def summarise(result: SimulationResult) -> dict:

@@ -1,5 +1,5 @@
 """The study store under faults: damaged chunks named, refused and re-flown; a full disk;
-one writer at a time.
+one writer at a time; a study's precision (``run.precision``) in its hash and never mixed.
 
 Every study here flies the same program (same base run, dispersions, seed and chunk
 width), so the module compiles it once and shares it (``shared_program``); the studies
@@ -14,6 +14,7 @@ import socket
 import subprocess
 import sys
 
+import numpy as np
 import pyarrow.parquet as pq
 import pytest
 from test_montecarlo import SHORT, _assert_same, _study, _table
@@ -22,6 +23,7 @@ from jaxfc import montecarlo as M
 from jaxfc import store
 from jaxfc.cli import main
 from jaxfc.config import config_hash
+from jaxfc.montecarlo import ChunkRunner
 from jaxfc.store import StoreError, StudyLock, check_store, read_results
 
 FLOWN = []  # the first case of every chunk flown, in order
@@ -30,7 +32,7 @@ FLOWN = []  # the first case of every chunk flown, in order
 @pytest.fixture(scope="module", autouse=True)
 def shared_program():
     """One compiled chunk program for the module, keyed by what determines it."""
-    cache, real = {}, M.ChunkRunner
+    cache, real = {}, ChunkRunner
 
     def runner(base, spec, chunk_size, seed, table=None, devices=None):
         key = (config_hash(base), json.dumps(spec.summary()), chunk_size, seed, table is None)
@@ -296,3 +298,62 @@ def test_lock_holders_alive_gone_reused_remote_and_of_the_same_run(tmp_path, mon
         StudyLock(tmp_path).acquire()
     first.release()
     assert not (tmp_path / "study.lock").exists()
+
+
+def test_run_precision_is_validated_and_hashed_and_the_default_hash_is_unchanged():
+    import hashlib
+    from pathlib import Path
+
+    from test_montecarlo import BASE
+
+    from jaxfc.config import ConfigError, load_config
+
+    with pytest.raises(ConfigError, match=r"run\.precision.*float16"):
+        load_config(BASE, ["run.precision='float16'"])
+    f32, f64 = load_config(BASE), load_config(BASE, ["run.precision='float64'"])
+    assert f32.run.precision == "float32" and config_hash(f32) != config_hash(f64)
+    # A float32 config hashes as it did before run.precision existed.
+    d = f32.to_dict()
+    del d["run"]["precision"]
+    d["vehicle"] = {**d["vehicle"], "file": Path(f32.vehicle.file).name}
+    old = hashlib.sha256(json.dumps(d, sort_keys=True).encode())
+    old.update(Path(f32.vehicle.file).read_bytes())
+    assert config_hash(f32) == old.hexdigest()[:16]
+
+
+def test_a_float64_study_builds_and_traces_in_float64_and_cannot_resume_a_float32_one(
+    reference, tmp_path, capsys
+):
+    import equinox as eqx
+    import jax
+    import jax.numpy as jnp
+
+    from jaxfc.studies import with_controller
+    from jaxfc.study_config import build_spec, load_study, study_hash
+
+    ref, _ = reference
+    folder = _copy(ref, tmp_path)
+    study = _study(tmp_path, name="s", cases=8, chunk=2)
+    rc, err = _cli(
+        capsys,
+        "mc",
+        study,
+        *SHORT,
+        "run.precision='float64'",
+        "--out",
+        tmp_path / "out",
+        "--resume",
+    )
+    assert rc == 2 and "flown with run.precision = 'float32'" in err
+    assert "cannot be mixed into it" in err
+    assert _files(folder / "results") == _files(ref / "results")
+    s, base, controllers = load_study(study, [*SHORT, "run.precision='float64'"])
+    assert study_hash(s, base, controllers) != json.loads((ref / "study.json").read_text())["hash"]
+    cfg = with_controller(base, controllers["Adaptive PID"], save_history=False)
+    runner = ChunkRunner(cfg, build_spec(s), 2, 7, devices=jax.local_devices()[:1])
+    leaves = jax.tree_util.tree_leaves(eqx.filter(runner.loop, eqx.is_inexact_array))
+    assert {str(leaf.dtype) for leaf in leaves} == {"float64"}
+    assert str(runner.values(np.arange(4)).dtype) == "float64"
+    with runner.precision():
+        out = jax.eval_shape(runner._chunk, runner.loop, jnp.arange(8, dtype=jnp.int32))
+    assert {str(x.dtype) for x in jax.tree_util.tree_leaves(out)} == {"float64", "int32"}
