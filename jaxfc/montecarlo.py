@@ -22,20 +22,35 @@ compiled differently, runs faster, a price we pay for the invariance
 (``benchmarks/bench_montecarlo.py`` times both; docs/benchmarks.md gives the figures).
 
 Results. Each finished chunk is written as one Parquet file (pyarrow), under a temporary
-name and then renamed, so a study killed at any moment keeps every finished chunk and
-``--resume`` recomputes only the missing ones. ``study.json`` holds the resolved study,
-its hash and the package versions; a resume refuses a study whose hash differs.
+name and then renamed, with a record of its row count and sha256 beside it
+(:mod:`jaxfc.store`), so a study killed at any moment keeps every finished chunk and
+``--resume`` recomputes only the missing ones, and re-flies any chunk found damaged
+(truncated, changed, copied in from another study), keeping the damaged file in
+``damaged/``. A write that fails (a full disk) leaves the finished chunks and no part of
+the failed one, and stops the study with a :class:`~jaxfc.store.StoreError`.
+``study.json`` holds the resolved study, its hash and the package versions; a resume
+refuses a study whose hash differs. A study holds ``study.lock`` in its folder while it
+runs: a second study into the same folder is refused with the holder's process id and
+host, and a lock left by a process that is gone is taken over.
+
+Precision. A study flies in its base run's ``run.precision``: ``"float32"`` (the
+default) or ``"float64"`` (for long horizons or verification), the chunk program built,
+traced and run inside ``jax.enable_x64``. The precision is part of the study hash (a
+float32 study hashes as before the option existed), and ``--resume`` refuses to fly a
+study's remaining chunks in another precision than its finished ones.
 
 Across hosts. Run the same command on every host after ``jax.distributed.initialize()``
 (jaxfc calls it when ``JAXFC_DISTRIBUTED=1``, reading JAX's usual coordinator
 environment variables); process ``k`` of ``P`` takes chunks ``k, k + P, ...`` and writes
-them into the same (shared) study folder. No other scheduler is involved.
+them into the same (shared) study folder. No other scheduler is involved. The processes
+of one run share the folder's lock (:func:`jaxfc.store.run_id`).
 """
 
 from __future__ import annotations
 
 import json
 import os
+import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -45,7 +60,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pyarrow as pa
-import pyarrow.parquet as pq
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from tqdm import tqdm
 
@@ -56,6 +70,11 @@ from .dispersion import NOISE_STREAM, DispersionSpec, case_key
 from .metrics import Status, to_report_units
 from .runner import package_versions
 from .simulate import BatchedSystem, simulate
+from .store import StudyLock, quarantine, remove_stale_temporaries, store_meta, write_atomic
+from .store import check_store as _check_store
+from .store import read_results as read_results
+from .store import slug as _slug
+from .store import write_chunk as _write_chunk
 from .studies import with_controller
 
 __all__ = ["run_study", "ChunkRunner", "read_results", "STATUS_NAMES", "MIN_BATCH"]
@@ -63,10 +82,6 @@ __all__ = ["run_study", "ChunkRunner", "read_results", "STATUS_NAMES", "MIN_BATC
 MIN_BATCH = 8  # cases per device below which a chunk is padded (see ChunkRunner)
 
 STATUS_NAMES = {int(s): s.name for s in Status}
-
-
-def _slug(label: str) -> str:
-    return "".join(ch if ch.isalnum() else "_" for ch in label).strip("_").lower()
 
 
 class ChunkRunner:
@@ -84,7 +99,11 @@ class ChunkRunner:
         self.cfg = base
         self.spec = spec
         self.seed = seed
-        self.loop = build_closed_loop(base)
+        # run.precision: everything is built, traced and run inside this (thread-local)
+        # setting, so a float64 study's program is float64 throughout.
+        self.x64 = base.run.precision == "float64"
+        with self.precision():
+            self.loop = build_closed_loop(base)
         if devices is None:
             # As many local devices as divide the chunk evenly (all of them, for the usual
             # power-of-two chunks on a power-of-two number of cores).
@@ -104,11 +123,16 @@ class ChunkRunner:
         self.devices = tuple(devices)
         self.mesh = Mesh(np.asarray(devices), ("cases",))
         self.sharding = NamedSharding(self.mesh, PartitionSpec("cases"))
-        self.table = None if table is None else jnp.asarray(table)
+        with self.precision():
+            self.table = None if table is None else jnp.asarray(table)
         self.traces = 0
         # One single-device program, run on every device's shard (see the module notes).
         self._fn = jax.jit(self._chunk)
         self._loops = None  # the closed loop, one copy per device
+
+    def precision(self):
+        """The context ``run.precision`` asks for (``jax.enable_x64``)."""
+        return jax.enable_x64(self.x64)
 
     def _on_devices(self, sharded):
         """``self._fn`` on every shard of ``sharded`` at once -> per-device outputs, in
@@ -119,7 +143,8 @@ class ChunkRunner:
             self._fn.trace(self._loops[shards[0].device], shards[0].data)  # trace once
 
         def one(sh):
-            return jax.block_until_ready(self._fn(self._loops[sh.device], sh.data))
+            with self.precision():  # per thread: JAX's setting is thread-local
+                return jax.block_until_ready(self._fn(self._loops[sh.device], sh.data))
 
         if len(shards) == 1:
             return [one(shards[0])]
@@ -130,12 +155,15 @@ class ChunkRunner:
 
     def values(self, cases):
         """Dispersed quantity values ``(len(cases), d)`` of the given case indices."""
-        cases = jnp.asarray(cases)
+        with self.precision():
+            return self._values(jnp.asarray(cases))
+
+    def _values(self, cases):
         u = self.spec.uniforms(self.seed, cases) if self.table is None else self.table[cases]
         return jax.vmap(self.spec.transform)(u)
 
     def _simulate(self, loop, cases, save_history: bool):
-        values = self.values(cases)
+        values = self._values(cases)
         keys = jax.vmap(lambda i: case_key(self.seed, i, NOISE_STREAM))(cases)
         system = BatchedSystem(loop, values, self.spec.apply, len(cases))
         run = self.cfg.run
@@ -150,7 +178,8 @@ class ChunkRunner:
         """Time histories of ``cases`` (one batch, unsharded), every ``every``-th frame."""
         n = len(cases)
         fn = eqx.filter_jit(lambda loop, c: self._simulate(loop, c, True))
-        r, values = jax.block_until_ready(fn(self.loop, _padded(cases, max(n, MIN_BATCH))))
+        with self.precision():
+            r, values = jax.block_until_ready(fn(self.loop, _padded(cases, max(n, MIN_BATCH))))
         r = r.first(n)
         hist = {k: np.asarray(v)[..., ::every] for k, v in r.history.items()}
         return r, hist, np.asarray(values)[:n]
@@ -158,8 +187,9 @@ class ChunkRunner:
     def run(self, cases: np.ndarray):
         """Run up to ``chunk_size`` cases (padded); returns numpy arrays for those cases."""
         n = len(cases)
-        sharded = jax.device_put(_padded(cases, self.chunk_size), self.sharding)
-        outs = self._on_devices(sharded)
+        with self.precision():
+            sharded = jax.device_put(_padded(cases, self.chunk_size), self.sharding)
+            outs = self._on_devices(sharded)
         metrics, status, fail_time, values = jax.tree_util.tree_map(
             lambda *parts: np.concatenate([np.asarray(p) for p in parts])[:n], *outs
         )
@@ -185,12 +215,6 @@ def _chunk_table(label, cases, metrics, status, fail_time, values, names) -> pa.
     return pa.table(cols)
 
 
-def _write_atomic(table: pa.Table, path: Path) -> None:
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    pq.write_table(table, tmp)
-    os.replace(tmp, path)
-
-
 def _process_share():
     if os.environ.get("JAXFC_DISTRIBUTED") == "1":
         jax.distributed.initialize()
@@ -198,24 +222,56 @@ def _process_share():
 
 
 def run_study(path, out_root="studies", overrides=None, resume=False, progress=True) -> Path:
-    """Run (or resume) a study file; returns the study folder."""
+    """Run (or resume) a study file; returns the study folder.
+
+    The study holds the folder's lock (:class:`~jaxfc.store.StudyLock`) while it runs; a
+    folder held by another live study raises :class:`~jaxfc.store.StoreError` with the
+    holder's process id and host. With ``resume``, the finished chunks are verified
+    against their records first: damaged ones (named on stderr) are moved to
+    ``damaged/`` and flown again with the missing ones. A failed write raises
+    :class:`~jaxfc.store.StoreError` and leaves the finished chunks."""
+    rank, size = _process_share()  # before JAX starts its backend
     study, base, controllers = S.load_study(path, overrides)
     spec = S.build_spec(study)
     digest = S.study_hash(study, base, controllers)
     folder = Path(out_root) / study.study.name
+    folder.mkdir(parents=True, exist_ok=True)
+    with StudyLock(folder):
+        _run_locked(study, base, controllers, spec, digest, folder, resume, progress, rank, size)
+    return folder
+
+
+def _run_locked(study, base, controllers, spec, digest, folder, resume, progress, rank, size):
     meta_path = folder / "study.json"
-    if folder.exists() and not resume and any(folder.glob("results/*/*.parquet")):
+    if not resume and any(folder.glob("results/*/*.parquet")):
         raise C.ConfigError(
             f"study folder {folder} already holds results; pass --resume to continue it "
             "or choose another --out / study.name"
         )
     if resume and meta_path.is_file():
         old = json.loads(meta_path.read_text())
+        flown = old["base"]["run"].get("precision", "float32")
+        if flown != base.run.precision:
+            raise C.ConfigError(
+                f"--resume: {folder} was flown with run.precision = {flown!r}; "
+                f"run.precision = {base.run.precision!r} cannot be mixed into it (all of a "
+                f"study's cases are flown in one precision): resume with "
+                f"run.precision={flown}, or start a new study (another --out or study.name)"
+            )
         if old["hash"] != digest:
             raise C.ConfigError(
                 f"--resume: {folder} was made by a different study (hash {old['hash']}, now {digest})"
             )
-    folder.mkdir(parents=True, exist_ok=True)
+        remove_stale_temporaries(folder)
+        check = _check_store(folder, old)
+        # Each process repairs its own share of the chunks (see "Across hosts").
+        n_chunks = len(_plan(study))
+        for d in quarantine(check, lambda d: _owned(d.path, n_chunks, rank, size)):
+            print(
+                f"jaxfc: damaged chunk {d.path.relative_to(folder)} ({d.problem}): "
+                "moved to damaged/, flying it again",
+                file=sys.stderr,
+            )
     (folder / "results").mkdir(exist_ok=True)
     s = study.study
     table = spec.quasi_random_table(s.seed, s.cases) if s.sampling != "random" else None
@@ -227,13 +283,12 @@ def run_study(path, out_root="studies", overrides=None, resume=False, progress=T
         "dispersions": spec.summary(),
         "versions": package_versions(),
         "devices": [str(d) for d in jax.devices()],
+        "store": store_meta(),
     }
     if not meta_path.is_file():
-        tmp = meta_path.with_suffix(".json.tmp")
-        tmp.write_text(json.dumps(meta, indent=2))
-        os.replace(tmp, meta_path)
-    rank, size = _process_share()
-    chunks = [np.arange(i, min(i + s.chunk_size, s.cases)) for i in range(0, s.cases, s.chunk_size)]
+        text = json.dumps(meta, indent=2)
+        write_atomic(meta_path, lambda tmp: tmp.write_text(text), "study.json")
+    chunks = [np.arange(a, b) for a, b in _plan(study)]
     timings = {}
     for label, section in controllers.items():
         out_dir = folder / "results" / _slug(label)
@@ -254,9 +309,13 @@ def run_study(path, out_root="studies", overrides=None, resume=False, progress=T
         t_start = time.perf_counter()
         for j, cases in todo:
             metrics, status, fail_time, values = runner.run(cases)
-            _write_atomic(
+            _write_chunk(
                 _chunk_table(label, cases, metrics, status, fail_time, values, spec.names),
                 out_dir / f"chunk-{j:06d}.parquet",
+                digest,
+                label,
+                j,
+                cases,
             )
             bar.update(len(cases))
         bar.close()
@@ -265,21 +324,29 @@ def run_study(path, out_root="studies", overrides=None, resume=False, progress=T
             every = max(1, int(round(1.0 / (s.envelope_rate_hz * runner.loop.sample_period))))
             subset = np.arange(min(s.envelope_cases, s.cases))
             _, hist, _ = runner.histories(subset, every)
-            tmp = folder / "envelopes" / f".{_slug(label)}.npz.tmp.npz"
-            tmp.parent.mkdir(exist_ok=True)
-            np.savez_compressed(tmp, cases=subset, **hist)
-            os.replace(tmp, folder / "envelopes" / f"{_slug(label)}.npz")
+            (folder / "envelopes").mkdir(exist_ok=True)
+
+            def save(tmp, subset=subset, hist=hist):
+                with open(tmp, "wb") as f:
+                    np.savez_compressed(f, cases=subset, **hist)
+
+            write_atomic(folder / "envelopes" / f"{_slug(label)}.npz", save, "envelopes")
     if timings:
         log = folder / "timings.json"
         old = json.loads(log.read_text()) if log.is_file() else []
-        log.write_text(json.dumps(old + [timings], indent=2))
-    return folder
+        text = json.dumps(old + [timings], indent=2)
+        write_atomic(log, lambda tmp: tmp.write_text(text), "timings")
 
 
-def read_results(folder) -> pa.Table:
-    """All finished chunks of a study as one Arrow table, sorted by controller and case."""
-    files = sorted(Path(folder).glob("results/*/chunk-*.parquet"))
-    if not files:
-        raise C.ConfigError(f"{folder}: no results found")
-    t = pa.concat_tables([pq.read_table(f) for f in files])
-    return t.sort_by([("controller", "ascending"), ("case", "ascending")])
+def _plan(study) -> list[tuple[int, int]]:
+    s = study.study
+    return [(i, min(i + s.chunk_size, s.cases)) for i in range(0, s.cases, s.chunk_size)]
+
+
+def _owned(path: Path, n_chunks: int, rank: int, size: int) -> bool:
+    """Whether this process (``rank`` of ``size``) repairs the chunk file ``path``: the
+    one that flies that chunk; files that are no chunk of the study go to process 0."""
+    index = path.stem.removeprefix("chunk-")
+    if index.isdigit() and int(index) < n_chunks and path.name == f"chunk-{int(index):06d}.parquet":
+        return int(index) % size == rank
+    return rank == 0
