@@ -1,16 +1,20 @@
 """Command line.
 
 * ``jaxfc run [CONFIG] [key=value ...]``: one closed-loop run -> a run folder. Without
-  CONFIG, the embedded default run.
+  CONFIG, the embedded default run (``jaxfc/presets/default_run.toml``).
 * ``jaxfc mc [STUDY] [key=value ...] [--resume]``: a Monte Carlo dispersion study -> a
   study folder with a Parquet results store and its report. Without STUDY, the default
   study (``configs/studies/default.toml``).
 * ``jaxfc mc rerun STUDY_FOLDER --case N [--controller LABEL]``: re-fly one case of a
   study with full time histories and figures.
 * ``jaxfc report STUDY_FOLDER``: (re)write the study report.
-* ``jaxfc tune CONFIG [key=value ...]``: tune an autopilot's hyperparameters by gradients
-  through the closed loop -> a tuning folder with the tuned run config and its report
-  (see :mod:`jaxfc.tuning.run`).
+* ``jaxfc tune [CONFIG] [key=value ...]``: tune an autopilot's hyperparameters by
+  gradients through the closed loop -> a tuning folder with the tuned run config and its
+  report (see :mod:`jaxfc.tuning.run`). Without CONFIG, the small default tuning
+  (``configs/tuning/quick_rigid.toml``).
+
+The defaults, the vehicle files and every file under ``configs/`` ship with the package
+(:data:`jaxfc.config.PROJECT_CONFIGS`), so an installed jaxfc runs them from any folder.
 
 Errors in a config are reported, with the field, the value and the rule, before
 anything is compiled, and exit with status 2.
@@ -27,6 +31,8 @@ from pathlib import Path
 from .config import ConfigError, load_config
 
 DEFAULT_CONFIG = "default_run.toml"
+DEFAULT_STUDY = ("studies", "default.toml")  # under jaxfc.config.PROJECT_CONFIGS
+DEFAULT_TUNING = ("tuning", "quick_rigid.toml")
 
 
 def _default_config_path() -> Path:
@@ -76,7 +82,7 @@ def _cmd_mc(args) -> int:
     from .montecarlo import run_study
     from .report import write_report
 
-    path = Path(args.study) if args.study else PROJECT_CONFIGS / "studies" / "default.toml"
+    path = Path(args.study) if args.study else PROJECT_CONFIGS.joinpath(*DEFAULT_STUDY)
     _use_cpu_cores(args.devices)
     folder = run_study(path, args.out, args.overrides, resume=args.resume)
     report = write_report(folder)
@@ -102,9 +108,11 @@ def _cmd_report(args) -> int:
 
 
 def _cmd_tune(args) -> int:
+    from .config import PROJECT_CONFIGS
     from .tuning.run import run_tuning
 
-    folder = run_tuning(args.config, args.out, args.overrides, progress=not args.no_progress)
+    path = Path(args.config) if args.config else PROJECT_CONFIGS.joinpath(*DEFAULT_TUNING)
+    folder = run_tuning(path, args.out, args.overrides, progress=not args.no_progress)
     info = json.loads((folder / "tuning.json").read_text())
     for split in ("train", "validation"):
         print(
@@ -153,7 +161,11 @@ def main(argv: list[str] | None = None) -> int:
     p_rep = sub.add_parser("report", help="write the report of a study folder")
     p_rep.add_argument("study", help="study folder")
     p_tune = sub.add_parser("tune", help="tune controller hyperparameters through the loop")
-    p_tune.add_argument("config", help="tuning config (TOML), e.g. configs/tuning/*.toml")
+    p_tune.add_argument(
+        "config",
+        nargs="?",
+        help="tuning config (TOML), e.g. configs/tuning/*.toml; default: quick_rigid.toml",
+    )
     p_tune.add_argument("overrides", nargs="*", help="section.key=value overrides")
     p_tune.add_argument(
         "--out", default="tuning", help="folder for tuning folders (default: tuning)"
@@ -167,6 +179,8 @@ def main(argv: list[str] | None = None) -> int:
             _split_overrides(args, "config")
         if args.command == "mc":
             _split_overrides(args, "study")
+        if args.command == "tune":
+            _split_overrides(args, "config")
         commands = {"run": _cmd_run, "mc": _cmd_mc, "report": _cmd_report, "tune": _cmd_tune}
         return commands[args.command](args)
     except (ConfigError, FileNotFoundError) as err:

@@ -16,6 +16,7 @@ from __future__ import annotations
 import hashlib
 import json
 import tomllib
+from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -36,7 +37,22 @@ __all__ = [
     "PROJECT_CONFIGS",
 ]
 
-PROJECT_CONFIGS = Path(__file__).resolve().parent.parent / "configs"
+
+
+def _project_configs() -> Path:
+    """The project's ``configs/`` tree: shipped inside the installed package as
+    ``jaxfc/data`` (a wheel; ``setup.py`` maps ``configs/`` to it), or ``configs/`` beside
+    the package source (a source checkout or an editable install). One copy of each file
+    either way."""
+    packaged = Path(str(resources.files("jaxfc") / "data"))
+    if packaged.is_dir():
+        return packaged
+    return Path(__file__).resolve().parent.parent / "configs"
+
+
+# Vehicle files (``vehicles/``), the default study (``studies/default.toml``), the default
+# tuning (``tuning/quick_rigid.toml``) and what they reference.
+PROJECT_CONFIGS = _project_configs()
 
 # Explicit Heun is stable for |lambda dt| < 2; for accuracy on the actuator's poles we
 # require omega_n dt <= this bound.
@@ -592,7 +608,7 @@ def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any
 
 def resolve_vehicle_path(name: str, relative_to: Path | None = None) -> Path:
     """Find a vehicle file: a path (absolute or relative to the config), or a bare name in
-    the project's ``configs/vehicles/``."""
+    the project's ``configs/vehicles/`` (:data:`PROJECT_CONFIGS`, shipped with the package)."""
     candidates = []
     p = Path(name)
     if p.is_absolute():
