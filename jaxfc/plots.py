@@ -1,7 +1,8 @@
 """Matplotlib figures: thesis-style time histories and the vehicle's coefficients.
 
 Every function takes SI data and converts angles to degrees for display. Figures are
-written as PNG with the non-interactive Agg backend.
+written as PNG by Agg through ``matplotlib.figure.Figure``, without pyplot, so that no
+matplotlib backend is selected for the process.
 """
 
 from __future__ import annotations
@@ -10,11 +11,8 @@ from pathlib import Path
 
 import jax
 import jax.numpy as jnp
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import numpy as np
+from matplotlib.figure import Figure
 
 __all__ = [
     "single_run_figures",
@@ -35,14 +33,14 @@ _PANELS = [
 def _save(fig, path: Path) -> Path:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path
 
 
 def single_run_figures(result, out_dir: Path, title: str = "") -> list[Path]:
     """Tracking, error, rate, deflection and angle of attack of one run."""
     h = {k: np.asarray(v) for k, v in result.history.items()}
-    fig, axes = plt.subplots(len(_PANELS), 1, figsize=(8, 11), sharex=True)
+    fig = Figure(figsize=(8, 11))
+    axes = fig.subplots(len(_PANELS), 1, sharex=True)
     for ax, (key, label, fn) in zip(axes, _PANELS, strict=True):
         ax.plot(h["t"], fn(h), lw=0.9, label="vehicle")
         if key == "tracking":
@@ -65,7 +63,8 @@ def comparison_figures(
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = []
     for key, label, fn in _PANELS:
-        fig, ax = plt.subplots(figsize=(8, 3.6))
+        fig = Figure(figsize=(8, 3.6))
+        ax = fig.subplots()
         for name, h in histories.items():
             h = {k: np.asarray(v) for k, v in h.items()}
             ax.plot(h["t"], fn(h), lw=0.9, label=name)
@@ -89,7 +88,8 @@ def vehicle_figures(vehicle, out_dir: Path, t_final: float = 100.0) -> list[Path
     t = jnp.linspace(0.0, t_final, 1001)
     c = jax.vmap(vehicle.coefficients)(t)
     t = np.asarray(t)
-    fig, axes = plt.subplots(2, 2, figsize=(10, 6.5), sharex=True)
+    fig = Figure(figsize=(10, 6.5))
+    axes = fig.subplots(2, 2, sharex=True)
     series = [
         (axes[0, 0], c.mu_alpha, "mu_alpha (1/s^2)", "Aerodynamic moment coefficient"),
         (axes[0, 1], c.mu_c, "mu_c (1/s^2)", "Control moment coefficient"),
@@ -108,7 +108,8 @@ def vehicle_figures(vehicle, out_dir: Path, t_final: float = 100.0) -> list[Path
     fig.suptitle(f"{vehicle.name}: plant characteristics (shaded: transonic 35-45 s, high-Q 45-65 s)", fontsize=10)
     paths = [_save(fig, out_dir / "plant_characteristics.png")]
 
-    fig, axes = plt.subplots(2, 2, figsize=(10, 6.5), sharex=True)
+    fig = Figure(figsize=(10, 6.5))
+    axes = fig.subplots(2, 2, sharex=True)
     tt = np.asarray(t)
     axes[0, 0].plot(tt, np.asarray(jax.vmap(vehicle.gimballed_thrust)(t)) / 1e3, label="gimballed T_c")
     axes[0, 0].plot(tt, np.asarray(jax.vmap(vehicle.fixed_thrust)(t)) / 1e3, label="fixed T_s")
@@ -144,7 +145,8 @@ def flexible_parameters_figure(
     t = jnp.linspace(0.0, t_final, 1001)
     c = jax.vmap(vehicle.flexible_coefficients)(t)
     t = np.asarray(t)
-    fig, axes = plt.subplots(2, 3, figsize=(13, 6.5), sharex=True)
+    fig = Figure(figsize=(13, 6.5))
+    axes = fig.subplots(2, 3, sharex=True)
     ax = axes[0, 0]
     ax.plot(t, np.asarray(c.slosh_frequency), label="slosh omega_p = sqrt(a_x / L_p)")
     ax.axhline(bandwidth, color="k", ls=":", lw=0.9, label=f"autopilot bandwidth {bandwidth} rad/s")

@@ -13,15 +13,12 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from . import stats  # noqa: E402
-from .metrics import UNITS  # noqa: E402
-from .montecarlo import _slug, read_results  # noqa: E402
+from . import stats
+from .metrics import UNITS
+from .montecarlo import _slug, read_results
 
 __all__ = ["write_report"]
 
@@ -54,7 +51,8 @@ def _columns(table, controller: str) -> dict[str, np.ndarray]:
 def _figures(data: dict, meta: dict, folder: Path, fig_dir: Path) -> list[str]:
     fig_dir.mkdir(exist_ok=True)
     paths = []
-    fig, axes = plt.subplots(2, len(KEY_METRICS), figsize=(4 * len(KEY_METRICS), 6.5))
+    fig = Figure(figsize=(4 * len(KEY_METRICS), 6.5))
+    axes = fig.subplots(2, len(KEY_METRICS))
     for j, m in enumerate(KEY_METRICS):
         for label, cols in data.items():
             v = cols[m][np.isfinite(cols[m])]
@@ -68,7 +66,6 @@ def _figures(data: dict, meta: dict, folder: Path, fig_dir: Path) -> list[str]:
     axes[0, 0].legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(fig_dir / "metrics_distributions.png", dpi=100)
-    plt.close(fig)
     paths.append("figures/metrics_distributions.png")
 
     label0 = next(iter(data))
@@ -76,7 +73,8 @@ def _figures(data: dict, meta: dict, folder: Path, fig_dir: Path) -> list[str]:
     params = {k[6:]: v for k, v in cols.items() if k.startswith("param.")}
     ranked = stats.sensitivity(params, cols["iae"])[:3]
     if ranked:
-        fig, axes = plt.subplots(1, len(ranked), figsize=(4.5 * len(ranked), 3.6), squeeze=False)
+        fig = Figure(figsize=(4.5 * len(ranked), 3.6))
+        axes = fig.subplots(1, len(ranked), squeeze=False)
         for ax, (name, rho) in zip(axes[0], ranked, strict=True):
             for label, c in data.items():
                 ax.scatter(c[f"param.{name}"], c["iae"], s=5, alpha=0.5, label=label)
@@ -87,7 +85,6 @@ def _figures(data: dict, meta: dict, folder: Path, fig_dir: Path) -> list[str]:
         axes[0, 0].legend(fontsize=7)
         fig.tight_layout()
         fig.savefig(fig_dir / "iae_vs_parameters.png", dpi=100)
-        plt.close(fig)
         paths.append("figures/iae_vs_parameters.png")
 
     env_files = {label: folder / "envelopes" / f"{_slug(label)}.npz" for label in data}
@@ -98,9 +95,8 @@ def _figures(data: dict, meta: dict, folder: Path, fig_dir: Path) -> list[str]:
             ("deflection", "deflection (deg)"),
             ("alpha", "alpha (deg)"),
         ]
-        fig, axes = plt.subplots(
-            len(signals), len(env), figsize=(4.8 * len(env), 8), squeeze=False, sharex=True
-        )
+        fig = Figure(figsize=(4.8 * len(env), 8))
+        axes = fig.subplots(len(signals), len(env), squeeze=False, sharex=True)
         for j, (label, h) in enumerate(env.items()):
             t = h["t"]
             # Envelopes of the cases that flew to the end; diverged cases are counted apart.
@@ -130,7 +126,6 @@ def _figures(data: dict, meta: dict, folder: Path, fig_dir: Path) -> list[str]:
         axes[0, 0].legend(fontsize=7)
         fig.tight_layout()
         fig.savefig(fig_dir / "envelopes.png", dpi=100)
-        plt.close(fig)
         paths.append("figures/envelopes.png")
     return paths
 

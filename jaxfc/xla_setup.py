@@ -17,6 +17,16 @@ versions; they stay bit for bit the same across chunk sizes and device counts.
 XLA reads ``XLA_FLAGS`` once, when JAX first starts its backend (the first array or device
 query), so ``import jaxfc`` must come before that. A value already in ``XLA_FLAGS`` wins;
 ``JAXFC_XLA_DEFAULTS=0`` leaves ``XLA_FLAGS`` alone.
+
+Why at import. This is the one change of global state that importing jaxfc makes: it
+rewrites ``os.environ["XLA_FLAGS"]`` of the process, and so applies to every JAX program
+in it, jaxfc's or not. It is done at import because no later moment works: a user's
+program starts JAX's backend as soon as it creates an array, which is usually before any
+jaxfc function runs (building a loop creates arrays), and XLA never reads the variable
+again. Setting it inside the CLI alone would leave Python users with the slower,
+kernel-by-kernel loops (``benchmarks/bench_montecarlo.py`` times the study both ways). To
+opt out, set ``JAXFC_XLA_DEFAULTS=0`` (or put your own value of the option in
+``XLA_FLAGS``); importing jaxfc after JAX has started warns instead of changing anything.
 """
 
 from __future__ import annotations

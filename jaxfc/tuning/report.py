@@ -6,13 +6,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from .parameters import TUNABLES  # noqa: E402
+from .parameters import TUNABLES
 
 __all__ = ["write_tuning_report", "KEY_TERMS"]
 
@@ -40,7 +37,8 @@ def trajectories_figure(rows: list[dict], path: Path) -> None:
         if k not in ("step", "objective_smooth", "objective_exact", "accepted", "learning_rate")
         and not k.startswith("term.")
     ]
-    fig, axes = plt.subplots(len(params) + 1, 1, figsize=(7, 2.0 * (len(params) + 1)), sharex=True)
+    fig = Figure(figsize=(7, 2.0 * (len(params) + 1)))
+    axes = fig.subplots(len(params) + 1, 1, sharex=True)
     axes = np.atleast_1d(axes)
     step = [r["step"] for r in rows]
     ok = np.array([r["accepted"] for r in rows])
@@ -64,13 +62,13 @@ def trajectories_figure(rows: list[dict], path: Path) -> None:
     axes[-1].set_xlabel("gradient step")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
 
 
 def baseline_figure(info: dict, path: Path) -> None:
     n = info["train_cases"]
     g = _best_so_far(info["gradient"]["trace"])
-    fig, ax = plt.subplots(figsize=(7, 4))
+    fig = Figure(figsize=(7, 4))
+    ax = fig.subplots()
     ax.plot(
         n * np.arange(1, len(g) + 1),
         g,
@@ -94,7 +92,6 @@ def baseline_figure(info: dict, path: Path) -> None:
     ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
 
 
 def evaluations_to_reach(trace, target: float) -> int | None:
