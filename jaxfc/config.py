@@ -38,7 +38,6 @@ __all__ = [
 ]
 
 
-
 def _project_configs() -> Path:
     """The project's ``configs/`` tree: shipped inside the installed package as
     ``jaxfc/data`` (a wheel; ``setup.py`` maps ``configs/`` to it), or ``configs/`` beside
