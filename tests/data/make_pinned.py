@@ -23,7 +23,7 @@ os.environ.setdefault("JAX_PLATFORMS", "cpu")
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-import jaxfc  # noqa: E402, I001  (first: it sets the XLA option before JAX starts)
+import jaxfc  # noqa: E402, F401, I001  (first: it sets the XLA option before JAX starts)
 from jaxfc import xla_setup  # noqa: E402
 
 import pinned as P  # noqa: E402
@@ -46,7 +46,11 @@ def reference() -> dict:
 
 
 def differences(old: dict, new: dict) -> list[str]:
-    out = [f"{k}: {old.get(k)!r} -> {new[k]!r}" for k in new if k != "controllers" and old.get(k) != new[k]]
+    out = [
+        f"{k}: {old.get(k)!r} -> {new[k]!r}"
+        for k in new
+        if k != "controllers" and old.get(k) != new[k]
+    ]
     for label, flown in new["controllers"].items():
         was = old.get("controllers", {}).get(label)
         if was != flown:
