@@ -25,7 +25,7 @@ import numpy as np
 
 from ..dispersion import NOISE_STREAM, DispersionSpec, apply_quantities, case_key
 from .objective import MARGIN_KEYS, Objective, aggregate, crossings, margin_penalty
-from .parameters import ParameterSpace
+from .parameters import TUNABLES, ParameterSpace
 
 __all__ = ["CaseBatch", "TuningProblem", "dispersed_cases"]
 
@@ -197,3 +197,161 @@ class TuningProblem:
         """The training objective the gradient method minimises (for derivative-free
         baselines: same objective, same cases)."""
         return self.evaluate(z)["smooth"]
+
+    # -- Populations: several parameter vectors flown as one batch ---------------------
+    #
+    # Candidate ``p`` of a population ``zs`` (every leaf with a leading population axis)
+    # flies the training cases as cases ``p * n .. p * n + n - 1`` of ONE batch of
+    # ``P x n`` cases: the per-case parameters are the candidate's ``z`` and the case's
+    # dispersed values, and each case builds its loop as ``evaluate`` does (tunables set,
+    # then the dispersion applied), with the same noise keys for every candidate (common
+    # random numbers). The cases of a batch are independent, so a candidate's results do
+    # not depend on its neighbours: one that diverges (even to NaN) changes no other.
+
+    def _set_leaves(self, loop):
+        """The leaves of ``loop`` that :meth:`ParameterSpace.apply` sets: the tunables and,
+        for a reference-model tunable, the re-matched initial gains."""
+        space = self.space
+        leaves = [TUNABLES[n].get(loop) for n in space.names]
+        if any(TUNABLES[n].reference for n in space.names):
+            leaves.append(loop.controller.initial_gains)
+        return leaves
+
+    def _population_batch(self, zs, loop, values, keys):
+        """Per-case parameters of a population: each candidate's tuned leaves (computed
+        candidate by candidate, as :meth:`evaluate` computes them, not vectorised over
+        the population, whose arithmetic may round differently) and the case's values."""
+        n = keys.shape[0]
+        size = self.population_size(zs)
+        tuned = [
+            self._set_leaves(self.space.apply(loop, jax.tree_util.tree_map(lambda x: x[p], zs)))
+            for p in range(size)
+        ]
+        stacked = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *tuned)
+        per_case = jax.tree_util.tree_map(lambda x: jnp.repeat(x, n, axis=0), stacked)
+        case = jnp.tile(jnp.arange(n), size)
+        return {"leaves": per_case, "v": values[case]}, keys[case], size, n
+
+    def _forward_population(self, zs, loop, names, values, keys, found):
+        self.traces += 1  # Python runs only while tracing: counts compilations
+        params, case_keys, size, n = self._population_batch(zs, loop, values, keys)
+        space = self.space
+
+        def build(lp, p):
+            return apply_quantities(names, eqx.tree_at(self._set_leaves, lp, p["leaves"]), p["v"])
+
+        result = self.objective.simulate(
+            loop,
+            build,
+            params,
+            case_keys,
+            self.t_final,
+            self.dt,
+            self.solver,
+            self.checkpoint_frames,
+        )
+        penalty, margins = jax.vmap(lambda z, f: self._margins(space.apply(loop, z), f))(
+            zs, found
+        )
+        smooth = self.objective.parts(result, smooth=True)
+        exact = self.objective.parts(result, smooth=False)
+        rows = lambda x: x.reshape((size, n) + x.shape[1:])  # noqa: E731
+        return {
+            "margin_penalty": penalty,
+            "margins": margins,
+            "status": rows(result.status),
+            "per_case_exact": rows(exact["per_case"]),
+            "per_case_smooth": rows(smooth["per_case"]),
+            "per_case_terms": {k: rows(v) for k, v in exact["case_terms"].items()},
+            "per_case_smooth_terms": {k: rows(v) for k, v in smooth["case_terms"].items()},
+        }
+
+    def _smooth_population(self, zs, loop, names, values, keys, found):
+        """Sum over the population of each candidate's smooth objective (its gradient in
+        ``zs`` is each candidate's own gradient), with per-candidate parts as aux."""
+        out = self._forward_population(zs, loop, names, values, keys, found)
+        o = self.objective
+        agg = jax.vmap(lambda v: aggregate(v, o.aggregation, o.k, o.alpha))
+        smooth = agg(out["per_case_smooth"]) + out["margin_penalty"]
+        exact = agg(out["per_case_exact"]) + out["margin_penalty"]
+        aux = {
+            "smooth": smooth,
+            "exact": exact,
+            "margin_penalty": out["margin_penalty"],
+            "margins": out["margins"],
+            "terms": {k: jnp.mean(out["per_case_terms"][k], axis=1) for k in o.weights},
+            "smooth_terms": {
+                k: jnp.mean(out["per_case_smooth_terms"][k], axis=1) for k in o.weights
+            },
+            "diverged": jnp.mean((out["status"] != 0).astype(float), axis=1),
+        }
+        return jnp.sum(smooth), aux
+
+    def _population_crossings(self, zs, size: int):
+        return jnp.stack(
+            [
+                self.crossings(jax.tree_util.tree_map(lambda x, p=p: x[p], zs))
+                for p in range(size)
+            ]
+        )
+
+    @staticmethod
+    def population_size(zs) -> int:
+        return int(jax.tree_util.tree_leaves(zs)[0].shape[0])
+
+    def evaluate_population(self, zs) -> dict:
+        """:meth:`evaluate` of every candidate of ``zs`` (leaves with a leading population
+        axis ``P``) on the training cases, all ``P x n`` cases flown as one batch by one
+        program (compiled once per population size). Returns per-candidate arrays:
+        ``exact``, ``smooth``, ``margin_penalty`` and ``diverged`` ``(P,)``, ``margins``,
+        ``terms`` (name -> ``(P,)``) and ``per_case`` ``(P, n)``; each candidate's numbers
+        are, bit for bit, those :meth:`evaluate` gives it alone."""
+        if not hasattr(self, "_evaluate_population"):
+            self._evaluate_population = eqx.filter_jit(self._forward_population)
+        size = self.population_size(zs)
+        b = self.train
+        found = self._population_crossings(zs, size)
+        out = self._evaluate_population(zs, self.loop, b.names, b.values, b.keys, found)
+        out = jax.tree_util.tree_map(np.asarray, out)
+        self.case_evaluations += size * b.size
+        o = self.objective
+
+        def agg(v):
+            return float(aggregate(jnp.asarray(v), o.aggregation, o.k, o.alpha))
+
+        penalty = [float(p) for p in out["margin_penalty"]]
+        return {
+            "exact": np.array([agg(v) + p for v, p in zip(out["per_case_exact"], penalty)]),
+            "smooth": np.array([agg(v) + p for v, p in zip(out["per_case_smooth"], penalty)]),
+            "margin_penalty": np.array(penalty),
+            "margins": out["margins"],
+            "terms": {
+                k: np.array([float(np.mean(row)) for row in v])
+                for k, v in out["per_case_terms"].items()
+            },
+            "diverged": np.array([float(np.mean(row != 0)) for row in out["status"]]),
+            "per_case": out["per_case_exact"],
+        }
+
+    def smooth_values(self, zs) -> np.ndarray:
+        """The smooth training objective of every candidate of ``zs`` (one batch)."""
+        return self.evaluate_population(zs)["smooth"]
+
+    def value_and_grad_population(self, zs):
+        """``((smooth objectives (P,), aux), gradients)`` of every candidate of ``zs`` on
+        the training batch, flown as one batch of ``P x n`` cases (multi-start): the
+        gradient of the sum of the candidates' objectives, whose part in candidate ``p``
+        is candidate ``p``'s own gradient. ``aux`` holds per-candidate ``exact``, parts
+        and margins."""
+        if not hasattr(self, "_value_and_grad_population"):
+            self._value_and_grad_population = eqx.filter_jit(
+                jax.value_and_grad(self._smooth_population, has_aux=True)
+            )
+        size = self.population_size(zs)
+        b = self.train
+        found = self._population_crossings(zs, size)
+        self.case_evaluations += size * b.size
+        (_, aux), grad = self._value_and_grad_population(
+            zs, self.loop, b.names, b.values, b.keys, found
+        )
+        return (aux["smooth"], aux), grad
