@@ -4,7 +4,8 @@
   positivity/bounds reparameterisation (:class:`ParameterSpace`).
 * :mod:`~jaxfc.tuning.objective` - objective terms from the simulator's metrics, smooth
   surrogates of the saturation metrics, robust aggregation (mean, worst-k, CVaR) and
-  frozen-time margin penalties.
+  frozen-time margin penalties, the stability guard (a barrier on the least-damped
+  frozen-time closed-loop pole).
 * :mod:`~jaxfc.tuning.problem` - a closed loop, tunables, objective and dispersed case
   batches, with one compiled ``value_and_grad`` and one compiled forward evaluation.
 * :mod:`~jaxfc.tuning.optimise` - the optax loop with a NaN/inf guard and early
@@ -19,6 +20,7 @@ scan and each frame's diffrax solve (diffrax's checkpointed adjoint).
 from .objective import TERMS as TERMS
 from .objective import MarginRequirement as MarginRequirement
 from .objective import Objective as Objective
+from .objective import StabilityGuard as StabilityGuard
 from .objective import SurrogateLoop as SurrogateLoop
 from .objective import aggregate as aggregate
 from .optimise import finite_difference as finite_difference

@@ -7,10 +7,12 @@ stability margins:
 .. math::
 
     J(z) = \\operatorname{agg}_i \\Big(\\sum_k w_k\\, m_{k,i}(z) + p_{div} [s_i \\ne 0]\\Big)
-           + w_M \\sum_{t_j} \\sum_r \\max(0, r_{min} - r(t_j; z))^2
+           + w_M \\sum_{t_j} \\sum_r \\max(0, r_{min} - r(t_j; z))^2 + G(z)
 
-with ``agg`` the mean, the mean of the worst ``k`` cases, or the conditional value at
-risk ``CVaR_alpha`` (the mean of the worst ``1 - alpha`` fraction). A diverged case
+with ``G`` the optional stability guard (:class:`StabilityGuard`, a barrier on the
+least-damped frozen-time closed-loop pole over the flight) and ``agg`` the mean, the
+mean of the worst ``k`` cases, or the conditional value at risk ``CVaR_alpha`` (the
+mean of the worst ``1 - alpha`` fraction). A diverged case
 (status not OK; its metrics are frozen at the failure) adds the constant
 ``divergence_penalty``, so stopping early is never cheaper than flying on.
 
@@ -58,6 +60,9 @@ __all__ = [
     "MARGIN_KEYS",
     "margin_penalty",
     "crossings",
+    "StabilityGuard",
+    "worst_pole",
+    "stability_penalty",
 ]
 
 SURROGATE_INTEGRALS = (
@@ -278,6 +283,55 @@ def margin_penalty(loop, requirement: MarginRequirement, found):
 
 
 @dataclass(frozen=True)
+class StabilityGuard:
+    """A differentiable barrier on the least-damped frozen-time closed-loop pole.
+
+    With ``sigma(t)`` the largest real part of the poles of the frozen-time loop of
+    :func:`~jaxfc.analysis.loop_matrices` closed (``A + B C``, adapted gains frozen) at
+    flight time ``t``, and ``sigma* = max_t sigma(t)`` the worst over ``times``, the guard
+
+    .. math::
+
+        G = w_G\, \operatorname{softplus}\big((\sigma^* + d_{min}) / \Delta\big)^2
+
+    is added to the objective. It is negligible while the least-damped pole is well inside
+    the required decay rate ``d_min`` (``G ~ w exp(-2 gap / Delta)``), grows smoothly
+    over the last few ``Delta`` before the edge (``G = 0.48 w`` on it) and quadratically
+    beyond, so the gradient sees the stability edge before a step crosses it, where a
+    diverged case's constant penalty has no gradient at all. ``sigma*`` is a maximum over
+    a finite set of times: differentiable except where two times tie.
+
+    Attributes:
+        times: flight times (s) of the frozen-time loops.
+        min_decay_rate: ``d_min`` (1/s): the least-damped pole should lie left of
+            ``-d_min``.
+        width: ``Delta`` (1/s), how far before the edge the barrier acts.
+        weight: ``w_G``.
+    """
+
+    times: tuple[float, ...]
+    min_decay_rate: float = 0.0
+    width: float = 0.5
+    weight: float = 1.0
+
+
+def worst_pole(loop, times) -> jax.Array:
+    """``max_t max Re eig(A + B C)`` (1/s) over the frozen-time loops of ``loop`` at
+    ``times`` (:func:`~jaxfc.analysis.closed_loop_poles`, traceable and differentiable)."""
+    worst = []
+    for t in times:
+        a, b, c = loop_matrices(loop, t)
+        worst.append(jnp.max(jnp.real(jnp.linalg.eigvals(a + b[:, None] * c[None, :]))))
+    return jnp.max(jnp.stack(worst))
+
+
+def stability_penalty(loop, guard: StabilityGuard):
+    """``(G, sigma*)`` of a :class:`StabilityGuard` for ``loop``; traceable."""
+    sigma = worst_pole(loop, guard.times)
+    return guard.weight * jax.nn.softplus((sigma + guard.min_decay_rate) / guard.width) ** 2, sigma
+
+
+@dataclass(frozen=True)
 class Objective:
     """A weighted, aggregated objective over a batch of cases (module docstring).
 
@@ -287,6 +341,7 @@ class Objective:
         divergence_penalty: added to a diverged case's value.
         margins: a :class:`MarginRequirement`, or ``None``.
         band: the surrogates' smoothing band (fraction of the limit).
+        stability: a :class:`StabilityGuard`, or ``None``.
     """
 
     weights: dict = field(default_factory=lambda: {"iae": 1.0})
@@ -296,6 +351,7 @@ class Objective:
     divergence_penalty: float = 100.0
     margins: MarginRequirement | None = None
     band: float = 0.05
+    stability: StabilityGuard | None = None
 
     def __post_init__(self):
         unknown = [t for t in self.weights if t not in TERMS]

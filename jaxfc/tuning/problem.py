@@ -24,7 +24,14 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..dispersion import NOISE_STREAM, DispersionSpec, apply_quantities, case_key
-from .objective import MARGIN_KEYS, Objective, aggregate, crossings, margin_penalty
+from .objective import (
+    MARGIN_KEYS,
+    Objective,
+    aggregate,
+    crossings,
+    margin_penalty,
+    stability_penalty,
+)
 from .parameters import TUNABLES, ParameterSpace
 
 __all__ = ["CaseBatch", "TuningProblem", "dispersed_cases"]
@@ -102,10 +109,30 @@ class TuningProblem:
         return self.space.apply(self.loop, z)
 
     def _margins(self, loop, found):
+        """``(penalty, margins)``: the margin penalty plus the stability guard's barrier
+        (both on the tuned nominal loop), and the margins."""
         req = self.objective.margins
         if req is None:
-            return jnp.zeros(()), jnp.zeros((0, len(MARGIN_KEYS)))
-        return margin_penalty(loop, req, found)
+            penalty, margins = jnp.zeros(()), jnp.zeros((0, len(MARGIN_KEYS)))
+        else:
+            penalty, margins = margin_penalty(loop, req, found)
+        guard = self.objective.stability
+        if guard is not None:
+            penalty = penalty + stability_penalty(loop, guard)[0]
+        return penalty, margins
+
+    def stability(self, z) -> dict:
+        """The stability guard of the tuned nominal loop: ``{"guard": G, "worst_pole":
+        sigma*}`` (1/s), or ``{}`` without a guard."""
+        guard = self.objective.stability
+        if guard is None:
+            return {}
+        if not hasattr(self, "_stability"):
+            self._stability = eqx.filter_jit(
+                lambda z, loop: stability_penalty(self.space.apply(loop, z), guard)
+            )
+        g, sigma = self._stability(z, self.loop)
+        return {"guard": float(g), "worst_pole": float(sigma)}
 
     def _forward(self, z, loop, names, values, keys, found):
         self.traces += 1  # Python runs only while tracing: counts compilations
