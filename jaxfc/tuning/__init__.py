@@ -7,9 +7,11 @@
   frozen-time margin penalties, the stability guard (a barrier on the least-damped
   frozen-time closed-loop pole).
 * :mod:`~jaxfc.tuning.problem` - a closed loop, tunables, objective and dispersed case
-  batches, with one compiled ``value_and_grad`` and one compiled forward evaluation.
-* :mod:`~jaxfc.tuning.optimise` - the optax loop with a NaN/inf guard and early
-  stopping, and the derivative-free baselines (Nelder-Mead, random search).
+  batches, with one compiled ``value_and_grad`` and one compiled forward evaluation
+  (and, when asked for, the same for a population of candidates flown as one batch).
+* :mod:`~jaxfc.tuning.optimise` - the optax loop with a NaN/inf guard, step acceptance
+  (backtracking) and early stopping, L-BFGS with a zoom line search, multi-start, and
+  the derivative-free baselines (CMA-ES, Nelder-Mead, random search).
 * :mod:`~jaxfc.tuning.run` - ``jaxfc tune``: a tuning config to a tuning folder (tuned
   run config, report, figures).
 
@@ -23,9 +25,13 @@ from .objective import Objective as Objective
 from .objective import StabilityGuard as StabilityGuard
 from .objective import SurrogateLoop as SurrogateLoop
 from .objective import aggregate as aggregate
+from .optimise import Acceptance as Acceptance
+from .optimise import cmaes as cmaes
 from .optimise import finite_difference as finite_difference
+from .optimise import lbfgs as lbfgs
 from .optimise import nelder_mead as nelder_mead
 from .optimise import optimise as optimise
+from .optimise import optimise_starts as optimise_starts
 from .optimise import random_search as random_search
 from .parameters import TUNABLES as TUNABLES
 from .parameters import Bounds as Bounds

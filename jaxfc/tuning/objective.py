@@ -292,7 +292,7 @@ class StabilityGuard:
 
     .. math::
 
-        G = w_G\, \operatorname{softplus}\big((\sigma^* + d_{min}) / \Delta\big)^2
+        G = w_G\\, \\operatorname{softplus}\\big((\\sigma^* + d_{min}) / \\Delta\\big)^2
 
     is added to the objective. It is negligible while the least-damped pole is well inside
     the required decay rate ``d_min`` (``G ~ w exp(-2 gap / Delta)``), grows smoothly

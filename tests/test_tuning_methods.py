@@ -1,0 +1,188 @@
+"""The tuning methods beyond plain descent: step acceptance at a cliff, L-BFGS with its
+line search, multi-start, CMA-ES, the stability guard, and a population flown as one
+batch through the compiled simulator."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxfc.tuning import Acceptance, cmaes, lbfgs, optimise, optimise_starts
+
+
+def _toy(f):
+    """``value_and_grad`` of a toy objective, with its value as the exact one."""
+
+    @jax.jit
+    def vg(z):
+        v, g = jax.value_and_grad(f)(z)
+        return (v, {"exact": v}), g
+
+    return vg
+
+
+CLIFF = 1.8  # the toy's stability edge
+
+
+def _cliff(z):
+    """A bowl with its minimum at x = 3 beyond a cliff at x = 1.8: past the edge the
+    objective jumps to a flat 50 (a diverged case's penalty, no gradient)."""
+    x = z["x"]
+    return jnp.where(x < CLIFF, (x - 3.0) ** 2, 50.0)
+
+
+def test_backtracking_rejects_the_step_over_a_cliff_that_plain_adam_takes():
+    vg = _toy(_cliff)
+    z0 = {"x": jnp.array(0.0)}
+    _, plain = optimise(vg, z0, steps=12, optimizer="adam", learning_rate=0.5)
+    # Plain Adam walks over the edge and stays on the plateau: its momentum carries it.
+    over = [h for h in plain if h["accepted"] and float(h["z"]["x"]) >= CLIFF]
+    assert over and over[0]["value"] == pytest.approx(50.0)
+
+    accept = Acceptance(max_increase=0.1, shrink=0.5, max_tries=4)
+    z, guarded = optimise(vg, z0, steps=12, optimizer="adam", learning_rate=0.5, accept=accept)
+    accepted = [h for h in guarded if h["accepted"]]
+    rejected = [h for h in guarded if not h["accepted"]]
+    assert all(float(h["z"]["x"]) < CLIFF for h in accepted)
+    # The crossing proposal was flown, refused, and retried shorter on the safe side.
+    assert rejected and all(float(h["z"]["x"]) >= CLIFF for h in rejected)
+    first = guarded.index(rejected[0])
+    retry = guarded[first + 1]
+    assert retry["step_scale"] == pytest.approx(0.5 * rejected[0]["step_scale"])
+    # It ends at the edge, far better than plain Adam on the plateau.
+    assert 1.5 < float(z["x"]) < CLIFF
+    assert float(_cliff(z)) < 2.25 < plain[-1]["value"]
+
+
+def test_backtracking_takes_a_smooth_descent_as_plain_adam_does_until_it_overshoots():
+    vg = _toy(lambda z: jnp.sum((z["p"] - 1.0) ** 2))
+    accept = Acceptance(max_increase=0.05)
+    z0 = {"p": jnp.zeros(2)}
+    z, history = optimise(vg, z0, 300, "adam", 0.05, accept=accept)
+    _, plain = optimise(vg, z0, 300, "adam", 0.05)
+    np.testing.assert_allclose(np.asarray(z["p"]), 1.0, atol=1e-3)
+    # Adam walks from 0 to 1 in about 20 steps of 0.05, every one downhill: none is
+    # refused, and they are plain Adam's steps.
+    first_rejected = next(i for i, h in enumerate(history) if not h["accepted"])
+    assert first_rejected > 15
+    for a, b in zip(history[:first_rejected], plain[:first_rejected], strict=True):
+        np.testing.assert_array_equal(np.asarray(a["z"]["p"]), np.asarray(b["z"]["p"]))
+    # The first refusal is where plain Adam overshoots: its objective rose there.
+    assert plain[first_rejected]["value"] > plain[first_rejected - 1]["value"]
+
+
+def _rosenbrock(z):
+    x = z["x"]
+    return jnp.sum((1.0 - x[:-1]) ** 2 + 100.0 * (x[1:] - x[:-1] ** 2) ** 2)
+
+
+def test_lbfgs_with_its_line_search_converges_on_rosenbrock_and_counts_every_evaluation():
+    calls = []
+    vg = _toy(_rosenbrock)
+
+    def counted(z):
+        calls.append(1)
+        return vg(z)
+
+    z0 = {"x": jnp.array([-1.2, 1.0, -0.5])}
+    z, history = lbfgs(counted, z0, steps=80)
+    np.testing.assert_allclose(np.asarray(z["x"]), 1.0, atol=1e-3)
+    assert history[-1]["value"] < 1e-6
+    # Every evaluation (line-search trials included) went through the given function.
+    assert sum(h["evaluations"] for h in history) == len(calls)
+    assert len(calls) < 200  # far fewer than a first-order method needs here
+
+
+def test_lbfgs_minimises_a_quadratic_in_a_few_steps():
+    a = jnp.array([[3.0, 0.5], [0.5, 1.0]])
+    target = jnp.array([0.7, -0.4])
+    vg = _toy(lambda z: 0.5 * (z["p"] - target) @ a @ (z["p"] - target))
+    z, history = lbfgs(vg, {"p": jnp.zeros(2)}, steps=20, patience=3, min_improvement=1e-9)
+    np.testing.assert_allclose(np.asarray(z["p"]), np.asarray(target), atol=1e-4)
+    assert len(history) - 1 < 20
+
+
+def _double_well(z):
+    """Two basins: x = -1 (value 0.5) and x = +2 (value 0)."""
+    x = z["x"]
+    return jnp.minimum((x + 1.0) ** 2 + 0.5, (x - 2.0) ** 2)
+
+
+def _batched(f, poison=None):
+    """A batched ``value_and_grad`` over a start axis; ``poison``: the start made to
+    diverge (NaN) after its first evaluation."""
+    vg = jax.jit(jax.vmap(jax.value_and_grad(f)))
+    count = [0]
+
+    def batch(zs):
+        v, g = vg(zs)
+        if poison is not None and count[0] > 0:
+            v = v.at[poison].set(jnp.nan)
+            g = jax.tree_util.tree_map(lambda x: x.at[poison].set(jnp.nan), g)
+        count[0] += 1
+        return (v, {"exact": v}), g
+
+    return batch
+
+
+def test_multi_start_returns_the_best_start():
+    zs = {"x": jnp.array([-1.5, 0.2, 3.5])}  # two in the shallow basin, one in the deep
+    z, best, histories = optimise_starts(_batched(_double_well), zs, 60, "adam", 0.1)
+    assert best == 2
+    assert float(z["x"]) == pytest.approx(2.0, abs=1e-2)
+    assert len(histories) == 3 and all(h[0]["start"] == s for s, h in enumerate(histories))
+    assert float(histories[0][-1]["z"]["x"]) == pytest.approx(-1.0, abs=0.05)
+
+
+def test_a_diverging_start_does_not_poison_the_others():
+    zs = {"x": jnp.array([-1.5, 0.2, 3.5])}
+    _, best, clean = optimise_starts(_batched(_double_well), zs, 30, "adam", 0.1)
+    _, best_p, poisoned = optimise_starts(_batched(_double_well, poison=2), zs, 30, "adam", 0.1)
+    # Start 2 (the deep basin) diverges from its first step on: all its steps are
+    # rejected, it never leaves its start, and it cannot be the best.
+    assert not any(h["accepted"] for h in poisoned[2][1:])
+    assert all(float(h["aux"]["exact"]) != float(h["aux"]["exact"]) for h in poisoned[2][1:])
+    assert best == 2 and best_p != 2
+    # The other starts took exactly the steps they take without it.
+    for s in (0, 1):
+        assert len(poisoned[s]) == len(clean[s])
+        for a, b in zip(poisoned[s], clean[s], strict=True):
+            assert a["value"] == b["value"] and a["accepted"] == b["accepted"]
+            assert float(a["z"]["x"]) == float(b["z"]["x"])
+
+
+def test_multi_start_with_backtracking_keeps_every_start_off_the_cliff():
+    zs = {"x": jnp.array([0.0, -0.5])}
+    accept = Acceptance(max_increase=0.1)
+    z, _, histories = optimise_starts(_batched(_cliff), zs, 15, "adam", 0.5, accept=accept)
+    for h in histories:
+        assert all(float(e["z"]["x"]) < CLIFF for e in h if e["accepted"])
+        assert any(not e["accepted"] for e in h)
+    assert float(z["x"]) < CLIFF
+
+
+def test_cmaes_finds_a_toy_optimum_within_its_budget_a_generation_per_batch():
+    target = np.array([0.3, -1.2, 2.0])
+    batches = []
+
+    def population(zs):
+        p = np.asarray(zs["p"])
+        batches.append(p.shape[0])
+        return np.sum((p - target) ** 2, axis=1) + 0.1 * np.sum(np.cos(3 * (p - target)) - 1, axis=1)
+
+    z, trace = cmaes(population, {"p": jnp.zeros(3)}, evaluations=800, population=10, sigma=0.5)
+    assert len(trace) <= 800 and set(batches) == {10}
+    assert len(trace) == 10 * len(batches)
+    np.testing.assert_allclose(np.asarray(z["p"]), target, atol=1e-3)
+    assert min(trace) == pytest.approx(float(population({"p": jnp.asarray(z["p"])[None]})[0]))
+
+
+def test_cmaes_treats_a_diverged_candidate_as_a_bad_one():
+    def population(zs):
+        p = np.asarray(zs["p"])
+        v = np.sum((p - 1.0) ** 2, axis=1)
+        return np.where(p[:, 0] > 1.5, np.nan, v)  # NaN beyond x0 = 1.5
+
+    z, trace = cmaes(population, {"p": jnp.zeros(2)}, 400, 8, 0.5, seed=3)
+    assert all(np.isfinite(trace))
+    np.testing.assert_allclose(np.asarray(z["p"]), 1.0, atol=1e-2)
