@@ -35,9 +35,19 @@ rule. Example (``configs/tuning/`` has annotated ones)::
     cases = 64
 
     [optimizer]
-    name = "adam"               # any optax optimiser taking a learning rate
+    name = "adam"               # any optax optimiser taking a learning rate, or "lbfgs"
     learning_rate = 0.05
     steps = 30
+    starts = 1                  # multi-start: starts flown as one batch
+    [optimizer.accept]          # backtracking: refuse a step that raises the exact
+    max_increase = 0.05         # objective by more than 5 %, retry it shorter
+    shrink = 0.5
+    max_tries = 4
+
+    [baseline]
+    method = "cmaes"            # "cmaes", "nelder_mead", "random_search" or "none"
+    population = 8              # cmaes: candidates per generation, flown as one batch
+    sigma = 0.3                 # cmaes: initial step size in the unconstrained parameters
 """
 
 from __future__ import annotations
@@ -97,6 +107,15 @@ class MarginSpec(_Strict):
     weight: Positive = 1.0
 
 
+class StabilityGuardSpec(_Strict):
+    """A barrier on the least-damped frozen-time closed-loop pole over ``times_s``."""
+
+    times_s: list[Annotated[float, Field(ge=0, allow_inf_nan=False)]]
+    min_decay_rate_per_s: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 0.0
+    width_per_s: Positive = 0.5
+    weight: Positive = 1.0
+
+
 class ObjectiveSection(_Strict):
     weights: dict[str, Annotated[float, Field(ge=0, allow_inf_nan=False)]] = {"iae": 1.0}
     aggregation: Literal["mean", "worst_k", "cvar"] = "mean"
@@ -105,11 +124,20 @@ class ObjectiveSection(_Strict):
     divergence_penalty: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 100.0
     smoothing_band: Annotated[float, Field(gt=0, lt=1)] = 0.05
     margins: MarginSpec | None = None
+    stability_guard: StabilityGuardSpec | None = None
 
 
 class CasesSection(_Strict):
     seed: Annotated[int, Field(ge=0)] = 0
     cases: Count = 32
+
+
+class AcceptSpec(_Strict):
+    """Backtracking step acceptance (:class:`~jaxfc.tuning.optimise.Acceptance`)."""
+
+    max_increase: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 0.0
+    shrink: Annotated[float, Field(gt=0, lt=1)] = 0.5
+    max_tries: Count = 4
 
 
 class OptimizerSection(_Strict):
@@ -119,13 +147,21 @@ class OptimizerSection(_Strict):
     lr_decay: Annotated[float, Field(gt=0, lt=1)] = 0.5
     patience: Count | None = None
     min_improvement: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 0.0
+    accept: AcceptSpec | None = None
+    starts: Count = 1
+    start_spread: Positive = 0.3  # multi-start: scale of N(0, I) around the start, in z
+    seed: Annotated[int, Field(ge=0)] = 0
+    memory_size: Count = 10  # lbfgs
+    max_linesearch_steps: Count = 20  # lbfgs
 
 
 class BaselineSection(_Strict):
-    method: Literal["nelder_mead", "random_search", "none"] = "nelder_mead"
+    method: Literal["cmaes", "nelder_mead", "random_search", "none"] = "nelder_mead"
     evaluations: Annotated[int, Field(ge=0)] = 0  # 0: the gradient run's case budget
     initial_step: Positive = 0.3  # simplex size / search scale in the unconstrained z
     seed: Annotated[int, Field(ge=0)] = 0
+    population: int | None = None  # cmaes: candidates per generation (None: pycma's)
+    sigma: Positive | None = None  # cmaes: initial step size in z (None: initial_step)
 
 
 class TuneConfig(_Strict):
@@ -165,7 +201,9 @@ def _check(cfg: TuneConfig, source: str) -> None:
             raise ConfigError(
                 f"{source}: objective.weights.{term}: unknown term; terms: {', '.join(TERMS)}"
             )
-    if not any(w > 0 for w in o.weights.values()) and o.margins is None:
+    if not any(w > 0 for w in o.weights.values()) and o.margins is None and (
+        o.stability_guard is None
+    ):
         raise ConfigError(
             f"{source}: objective.weights = {o.weights}: give at least one positive weight"
         )
@@ -188,6 +226,11 @@ def _check(cfg: TuneConfig, source: str) -> None:
                 f"{source}: objective.margins: give at least one of min_upper_gain_margin_db, "
                 "min_lower_gain_margin_db, min_phase_margin_deg"
             )
+    g = o.stability_guard
+    if g is not None and not g.times_s:
+        raise ConfigError(f"{source}: objective.stability_guard.times_s: give at least one time")
+    _check_optimizer(cfg, source)
+    _check_baseline(cfg, source)
     name = cfg.optimizer.name
     factory = getattr(optax, name, None)
     if factory is None or not callable(factory) or name.startswith("_"):
@@ -198,6 +241,45 @@ def _check(cfg: TuneConfig, source: str) -> None:
     if cfg.dispersions and cfg.tuning.dispersions_from:
         raise ConfigError(
             f"{source}: tuning.dispersions_from and [dispersions] are both given; use one"
+        )
+
+
+def _check_optimizer(cfg: TuneConfig, source: str) -> None:
+    opt = cfg.optimizer
+    if opt.name == "lbfgs":
+        if opt.accept is not None:
+            raise ConfigError(
+                f"{source}: optimizer.accept = {opt.accept.model_dump()}: with optimizer.name = "
+                "'lbfgs' the line search accepts the steps (sufficient decrease and curvature); "
+                "step acceptance is for the first-order optimisers (adam, sgd, ...)"
+            )
+        if opt.starts > 1:
+            raise ConfigError(
+                f"{source}: optimizer.starts = {opt.starts}: multi-start flies its starts in "
+                "lockstep as one batch, which the per-start line searches of 'lbfgs' cannot "
+                "share; use starts = 1 with lbfgs, or a first-order optimiser"
+            )
+
+
+def _check_baseline(cfg: TuneConfig, source: str) -> None:
+    b = cfg.baseline
+    if b.method != "cmaes":
+        for key in ("population", "sigma"):
+            if getattr(b, key) is not None:
+                raise ConfigError(
+                    f"{source}: baseline.{key} = {getattr(b, key)}: only for "
+                    f"baseline.method = 'cmaes' (method is {b.method!r})"
+                )
+        return
+    if b.population is not None and b.population < 2:
+        raise ConfigError(
+            f"{source}: baseline.population = {b.population}: CMA-ES needs at least 2 "
+            "candidates per generation"
+        )
+    if b.population is not None and 0 < b.evaluations < b.population:
+        raise ConfigError(
+            f"{source}: baseline.evaluations = {b.evaluations}: fewer than one generation "
+            f"(baseline.population = {b.population}); give at least {b.population}"
         )
 
 
@@ -238,6 +320,7 @@ def _check_tunables(cfg: TuneConfig, base: RunConfig, source: str) -> None:
             "numbers (reference model, Gamma, bounds); choose an adaptive controller"
         )
     loop = build_closed_loop(base)
+    size = 0
     for name, b in cfg.tunables.items():
         t = TUNABLES[name]
         try:
@@ -248,6 +331,7 @@ def _check_tunables(cfg: TuneConfig, base: RunConfig, source: str) -> None:
                 f"{t.description}; it needs controller.{t.config_key}"
             ) from None
         start = value / t.scale
+        size += start.size
         lo = -np.inf if b.lower is None else b.lower
         hi = np.inf if b.upper is None else b.upper
         if not (np.all(start > lo) and np.all(start < hi) and np.all(start > 0)):
@@ -256,6 +340,11 @@ def _check_tunables(cfg: TuneConfig, base: RunConfig, source: str) -> None:
                 f"{np.round(start, 6).tolist()} must lie strictly inside (lower, upper) = "
                 f"({b.lower}, {b.upper}) and be > 0"
             )
+    if cfg.baseline.method == "cmaes" and size < 2:
+        raise ConfigError(
+            f"{source}: baseline.method = 'cmaes': CMA-ES needs at least 2 tuned numbers; "
+            f"the tunables {list(cfg.tunables)} have {size}"
+        )
 
 
 def load_tuning(path: str | Path, overrides: list[str] | None = None):
@@ -304,12 +393,14 @@ def load_tuning(path: str | Path, overrides: list[str] | None = None):
     study = _dispersion_study(cfg, path.parent, path.name)
     S._check_wind_needs(study, base, path.name)
     _check_tunables(cfg, base, path.name)
-    m = cfg.objective.margins
-    if m is not None:
+    for key in ("margins", "stability_guard"):
+        m = getattr(cfg.objective, key)
+        if m is None:
+            continue
         for i, tm in enumerate(m.times_s):
             if tm > base.run.t_final_s:
                 raise ConfigError(
-                    f"{path.name}: objective.margins.times_s[{i}] = {tm}: after the end of "
+                    f"{path.name}: objective.{key}.times_s[{i}] = {tm}: after the end of "
                     f"the flight (run.t_final_s = {base.run.t_final_s})"
                 )
     return cfg, base, study

@@ -186,3 +186,204 @@ def test_cmaes_treats_a_diverged_candidate_as_a_bad_one():
     z, trace = cmaes(population, {"p": jnp.zeros(2)}, 400, 8, 0.5, seed=3)
     assert all(np.isfinite(trace))
     np.testing.assert_allclose(np.asarray(z["p"]), 1.0, atol=1e-2)
+
+
+# -- The stability guard ------------------------------------------------------------
+
+
+def test_stability_guard_gradient_equals_its_central_difference_float64():
+    from jaxfc.build import build_closed_loop, load_vehicle_cached
+    from jaxfc.config import load_config
+    from jaxfc.tuning import ParameterSpace, StabilityGuard
+    from jaxfc.tuning.objective import stability_penalty
+
+    with jax.enable_x64(True):
+        load_vehicle_cached.cache_clear()
+        loop = build_closed_loop(load_config(RUNS / "ch2_guidance.toml"))
+        load_vehicle_cached.cache_clear()
+        space = ParameterSpace.unbounded(("omega", "zeta"))
+        # Required decay 0.1 1/s: the least-damped pole (-0.017 1/s at 20 s) is past the
+        # edge, where the barrier's gradient is what pushes the tuner back.
+        guard = StabilityGuard((20.0, 50.0), min_decay_rate=0.1, width=0.1, weight=2.0)
+        value = jax.jit(lambda z: stability_penalty(space.apply(loop, z), guard)[0])
+        grad = jax.jit(jax.grad(lambda z: stability_penalty(space.apply(loop, z), guard)[0]))
+        z = space.initial(loop)
+        g = grad(z)
+        assert float(value(z)) > 0
+        for name in ("omega", "zeta"):
+            h = 1e-6
+            fd = (float(value({**z, name: z[name] + h})) - float(value({**z, name: z[name] - h})))
+            fd /= 2 * h
+            assert g[name].dtype == jnp.float64
+            assert abs(float(g[name])) > 0
+            assert float(g[name]) == pytest.approx(fd, rel=1e-4, abs=1e-12)
+
+
+def test_stability_guard_grows_towards_the_edge_and_is_negligible_well_inside():
+    from jaxfc.tuning import StabilityGuard
+
+    guard = StabilityGuard((0.0,), min_decay_rate=0.5, width=0.1)
+    barrier = lambda sigma: float(  # noqa: E731
+        guard.weight * jax.nn.softplus((sigma + guard.min_decay_rate) / guard.width) ** 2
+    )
+    inside, near, edge, beyond = barrier(-1.5), barrier(-0.6), barrier(-0.5), barrier(0.0)
+    assert inside < 1e-8 < near < edge < beyond
+    assert edge == pytest.approx(np.log(2.0) ** 2)
+
+
+# -- Populations through the compiled simulator -------------------------------------
+
+ROOT = __import__("pathlib").Path(__file__).resolve().parent.parent
+RUNS = ROOT / "configs" / "runs"
+QUICK = ROOT / "configs" / "tuning" / "quick_rigid.toml"
+SMALL = [
+    "run.solver=euler",
+    "tuning.t_final_s=2.0",
+    "train.cases=2",
+    "validation.cases=3",
+    "objective.stability_guard.times_s=[1.0]",
+    "objective.stability_guard.min_decay_rate_per_s=0.05",
+]
+
+
+@pytest.fixture(scope="module")
+def small_problem():
+    from jaxfc.tune_config import load_tuning
+    from jaxfc.tuning.run import build_problem
+
+    cfg, base, study = load_tuning(QUICK, SMALL)
+    problem, _ = build_problem(cfg, base, study)
+    return problem
+
+
+def test_a_population_batch_gives_each_candidate_its_result_bit_for_bit(small_problem):
+    problem = small_problem
+    z0 = problem.space.initial(problem.loop)
+    # The start, two neighbours and one far out (bandwidth and Gamma near their bounds).
+    zs = jax.tree_util.tree_map(lambda x: jnp.stack([x, x + 0.3, x - 0.2, x + 4.0]), z0)
+    traces = problem.traces
+    pop = problem.evaluate_population(zs)
+    assert problem.traces == traces + 1  # one program for the whole population
+    before = problem.case_evaluations
+    again = problem.evaluate_population(zs)
+    assert problem.traces == traces + 1  # and not compiled again
+    assert problem.case_evaluations == before + 4 * problem.train.size
+    np.testing.assert_array_equal(again["per_case"], pop["per_case"])
+    for p in range(4):
+        alone = problem.evaluate(jax.tree_util.tree_map(lambda x, p=p: x[p], zs))
+        np.testing.assert_array_equal(pop["per_case"][p], alone["per_case"])
+        for key in ("exact", "smooth", "margin_penalty", "diverged"):
+            assert pop[key][p] == alone[key], (p, key)
+        for term, value in alone["terms"].items():
+            assert pop["terms"][term][p] == value, (p, term)
+    assert np.all(pop["margin_penalty"] > 0)  # the guard took part
+    assert len(set(pop["exact"].tolist())) == 4  # and the candidates differ
+
+
+# -- Bad configs of the new methods ---------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "overrides, message",
+    [
+        (
+            ["optimizer.accept.max_increase=-0.1"],
+            r"optimizer\.accept\.max_increase = -0\.1: Input should be greater than or equal to 0",
+        ),
+        (
+            ["optimizer.accept.shrink=1.5"],
+            r"optimizer\.accept\.shrink = 1\.5: Input should be less than 1",
+        ),
+        (
+            ["optimizer.accept.max_tries=0"],
+            r"optimizer\.accept\.max_tries = 0: Input should be greater than or equal to 1",
+        ),
+        (["optimizer.starts=0"], r"optimizer\.starts = 0: Input should be greater than or equal to 1"),
+        (
+            ["optimizer.name=lbfgs", "optimizer.accept.max_increase=0.1"],
+            r"optimizer\.accept = \{.*'max_increase': 0\.1.*\}: with optimizer\.name = 'lbfgs' the line search accepts the steps",
+        ),
+        (
+            ["optimizer.name=lbfgs", "optimizer.starts=3"],
+            r"optimizer\.starts = 3: multi-start flies its starts in lockstep as one batch, which the per-start line searches of 'lbfgs' cannot share",
+        ),
+        (["baseline.method=cma"], r"baseline\.method = 'cma': Input should be 'cmaes'"),
+        (
+            ["baseline.method=cmaes", "baseline.population=1"],
+            r"baseline\.population = 1: CMA-ES needs at least 2 candidates per generation",
+        ),
+        (
+            ["baseline.method=cmaes", "baseline.population=8", "baseline.evaluations=5"],
+            r"baseline\.evaluations = 5: fewer than one generation \(baseline\.population = 8\)",
+        ),
+        (
+            ["baseline.method=cmaes", "baseline.sigma=0"],
+            r"baseline\.sigma = 0: Input should be greater than 0",
+        ),
+        (
+            ["baseline.population=8"],
+            r"baseline\.population = 8: only for baseline\.method = 'cmaes' \(method is 'nelder_mead'\)",
+        ),
+        (
+            ["baseline.method=random_search", "baseline.sigma=0.5"],
+            r"baseline\.sigma = 0\.5: only for baseline\.method = 'cmaes'",
+        ),
+        (
+            ["objective.stability_guard.times_s=[]"],
+            r"objective\.stability_guard\.times_s: give at least one time",
+        ),
+        (
+            ["objective.stability_guard.times_s=[50.0]"],
+            r"objective\.stability_guard\.times_s\[0\] = 50\.0: after the end of the flight \(run\.t_final_s = 12\.0\)",
+        ),
+        (
+            ["objective.stability_guard.times_s=[1.0]", "objective.stability_guard.width_per_s=0"],
+            r"objective\.stability_guard\.width_per_s = 0: Input should be greater than 0",
+        ),
+        (
+            ["objective.stability_guard.times_s=[1.0]", "objective.stability_guard.min_decay_rate_per_s=-1"],
+            r"objective\.stability_guard\.min_decay_rate_per_s = -1: Input should be greater than or equal to 0",
+        ),
+    ],
+)
+def test_bad_method_configs_are_refused_naming_field_value_and_rule(overrides, message):
+    from jaxfc.config import ConfigError
+    from jaxfc.tune_config import load_tuning
+
+    with pytest.raises(ConfigError, match=message):
+        load_tuning(QUICK, overrides)
+
+
+def test_cmaes_on_a_single_tuned_number_is_refused(tmp_path):
+    from jaxfc.config import ConfigError
+    from jaxfc.tune_config import load_tuning
+
+    text = QUICK.read_text().replace("../runs/ch2_guidance.toml", str(RUNS / "ch2_guidance.toml"))
+    start, end = text.index("[tunables.gamma]"), text.index("[objective]")
+    path = tmp_path / "one.toml"
+    path.write_text(text[:start] + text[end:])
+    with pytest.raises(ConfigError, match=r"baseline\.method = 'cmaes': CMA-ES needs at least 2 tuned numbers; the tunables \['omega'\] have 1"):
+        load_tuning(path, ["baseline.method=cmaes"])
+    load_tuning(path, ["baseline.method=nelder_mead"])  # the same file is fine otherwise
+
+
+def test_the_new_methods_parse_from_a_tuning_file():
+    from jaxfc.tune_config import load_tuning
+
+    cfg, _, _ = load_tuning(
+        QUICK,
+        [
+            "optimizer.accept.max_increase=0.05",
+            "optimizer.starts=4",
+            "baseline.method=cmaes",
+            "baseline.population=6",
+            "baseline.sigma=0.4",
+            "objective.stability_guard.times_s=[1.0,5.0]",
+        ],
+    )
+    assert cfg.optimizer.accept.max_increase == 0.05 and cfg.optimizer.accept.shrink == 0.5
+    assert cfg.optimizer.starts == 4
+    assert (cfg.baseline.method, cfg.baseline.population, cfg.baseline.sigma) == ("cmaes", 6, 0.4)
+    assert cfg.objective.stability_guard.times_s == [1.0, 5.0]
+    cfg, _, _ = load_tuning(QUICK, ["optimizer.name=lbfgs"])
+    assert cfg.optimizer.name == "lbfgs"

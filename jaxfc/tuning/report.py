@@ -33,13 +33,22 @@ def _best_so_far(values) -> np.ndarray:
     return np.minimum.accumulate(v)
 
 
-def trajectories_figure(rows: list[dict], path: Path) -> None:
-    params = [
-        k
-        for k in rows[0]
-        if k not in ("step", "objective_smooth", "objective_exact", "accepted", "learning_rate")
-        and not k.startswith("term.")
-    ]
+_NOT_PARAMETERS = (
+    "step",
+    "start",
+    "objective_smooth",
+    "objective_exact",
+    "accepted",
+    "learning_rate",
+    "step_scale",
+    "evaluations",
+)
+
+
+def trajectories_figure(rows: list[dict], path: Path, start: int = 0) -> None:
+    """Objective and tunables against the step, of one start (multi-start: the best)."""
+    rows = [r for r in rows if r.get("start", 0) == start]
+    params = [k for k in rows[0] if k not in _NOT_PARAMETERS and not k.startswith("term.")]
     fig, axes = plt.subplots(len(params) + 1, 1, figsize=(7, 2.0 * (len(params) + 1)), sharex=True)
     axes = np.atleast_1d(axes)
     step = [r["step"] for r in rows]
@@ -69,14 +78,15 @@ def trajectories_figure(rows: list[dict], path: Path) -> None:
 
 def baseline_figure(info: dict, path: Path) -> None:
     n = info["train_cases"]
-    g = _best_so_far(info["gradient"]["trace"])
+    grad = info["gradient"]
+    g = _best_so_far(grad["trace"])
     fig, ax = plt.subplots(figsize=(7, 4))
     ax.plot(
-        n * np.arange(1, len(g) + 1),
+        _gradient_cases(info),
         g,
         "-o",
         ms=3,
-        label="gradient (optax), one case = one forward+reverse solve",
+        label=f"gradient ({_method(grad)}), one case = one forward+reverse solve",
     )
     b = info["baseline"]
     if b is not None:
@@ -97,6 +107,29 @@ def baseline_figure(info: dict, path: Path) -> None:
     plt.close(fig)
 
 
+def _gradient_cases(info: dict) -> np.ndarray:
+    """Case evaluations spent by each point of the gradient trace."""
+    g = info["gradient"]
+    if "cases" in g:
+        return np.asarray(g["cases"])
+    return info["train_cases"] * np.arange(1, len(g["trace"]) + 1)
+
+
+def _method(g: dict) -> str:
+    """The gradient method in words."""
+    name = g.get("method", "optax")
+    text = "L-BFGS, zoom line search" if name == "lbfgs" else f"optax {name}"
+    if g.get("accept"):
+        a = g["accept"]
+        text += (
+            f", steps raising the exact objective by more than {a['max_increase']:g} "
+            f"refused and retried x{a['shrink']:g} (up to {a['max_tries']} tries)"
+        )
+    if g.get("starts", 1) > 1:
+        text += f", {g['starts']} starts flown as one batch (best: start {g['best_start']})"
+    return text
+
+
 def evaluations_to_reach(trace, target: float) -> int | None:
     """1-based index of the first evaluation whose best-so-far is <= ``target``."""
     best = _best_so_far(trace)
@@ -105,7 +138,9 @@ def evaluations_to_reach(trace, target: float) -> int | None:
 
 
 def write_tuning_report(folder: Path, info: dict, rows: list[dict]) -> Path:
-    trajectories_figure(rows, folder / "figures" / "trajectories.png")
+    trajectories_figure(
+        rows, folder / "figures" / "trajectories.png", info["gradient"].get("best_start", 0)
+    )
     baseline_figure(info, folder / "figures" / "baseline.png")
     t = info["tuning"]
     units = info["term_units"]
@@ -121,8 +156,14 @@ def write_tuning_report(folder: Path, info: dict, rows: list[dict]) -> Path:
         f"objective: {agg} over the cases of "
         + " + ".join(f"{w:g} x {k} ({units[k]})" for k, w in weights.items())
         + ("" if "margins" not in t["objective"] else " + margin penalty")
-        + f"; optimiser `{t['optimizer']['name']}` "
-        f"(learning rate {t['optimizer']['learning_rate']:g}).",
+        + ("" if "stability_guard" not in t["objective"] else " + stability guard")
+        + f"; gradient method: {_method(info['gradient'])}"
+        + (
+            ""
+            if t["optimizer"]["name"] == "lbfgs"
+            else f" (learning rate {t['optimizer']['learning_rate']:g})"
+        )
+        + ".",
         "",
         "Objectives are re-scored with the exact metrics (the gradient used the smooth "
         "surrogates of the time-on-limit metrics).",
@@ -154,6 +195,17 @@ def write_tuning_report(folder: Path, info: dict, rows: list[dict]) -> Path:
         f"{g['case_evaluations']} case evaluations (forward + reverse), "
         f"{info['timings']['gradient_s']:.1f} s; {info['compiles']} compilations in all.",
         "",
+    ]
+    stab = info.get("stability")
+    if stab:
+        lines += [
+            f"Stability guard: least-damped frozen-time closed-loop pole "
+            f"{stab['start']['worst_pole']:.4g} 1/s at the start, "
+            f"{stab['tuned']['worst_pole']:.4g} 1/s tuned (guard {stab['start']['guard']:.3g} "
+            f"-> {stab['tuned']['guard']:.3g}).",
+            "",
+        ]
+    lines += [
         "![hyperparameter trajectories](figures/trajectories.png)",
         "",
     ]
@@ -162,12 +214,20 @@ def write_tuning_report(folder: Path, info: dict, rows: list[dict]) -> Path:
         best_b = base["best_smooth"]
         reach = evaluations_to_reach(g["trace"], best_b)
         reach_txt = (
-            f"the gradient method reached it after {reach * info['train_cases']} case evaluations"
+            f"the gradient method reached it after {int(_gradient_cases(info)[reach - 1])} "
+            "case evaluations"
             if reach
             else "the gradient method did not reach it"
         )
+        how = ""
+        if base["method"] == "cmaes":
+            how = (
+                f" (population {base['population']}, sigma {base['sigma']:g}, each generation "
+                "flown as one batch)"
+            )
         lines += [
-            f"Derivative-free baseline ({base['method'].replace('_', ' ')}): {base['evaluations']} "
+            f"Derivative-free baseline ({base['method'].replace('_', ' ')}{how}): "
+            f"{base['evaluations']} "
             f"objective evaluations = {base['case_evaluations']} case evaluations (forward only), "
             f"{info['timings']['baseline_s']:.1f} s; best training objective (smooth) "
             f"{best_b:.4g} against the gradient method's "

@@ -8,9 +8,12 @@
                             (``jaxfc mc study.toml``)
         tuning.json         resolved tuning config, hash, versions, wall times, compiles,
                             objectives before/after (train and validation), baseline
-        history.csv         per step: objective (smooth and exact), accepted, learning
-                            rate, every tunable (config units), every weighted term
-        baseline.csv        the derivative-free baseline's evaluations
+        history.csv         per step (and per start): objective (smooth and exact),
+                            accepted, learning rate, step scale (backtracking),
+                            evaluations (L-BFGS line search), every tunable (config
+                            units), every weighted term
+        baseline.csv        the derivative-free baseline's evaluations (CMA-ES: with
+                            their generation)
         report.md           the tuning report
         figures/trajectories.png, figures/baseline.png
 
@@ -24,6 +27,12 @@ progress bar showing the objective and its parts; the best iterate is re-scored 
 the exact metrics on both sets; the derivative-free baseline minimises the same
 training objective over the same parameters with (by default) the same budget of
 closed-loop case evaluations.
+
+The gradient method is ``optimizer.name``: an optax first-order optimiser (with
+``optimizer.accept``: backtracking step acceptance), or ``"lbfgs"`` (optax L-BFGS with
+its zoom line search); ``optimizer.starts > 1`` flies that many starting points in
+lockstep as one batch and keeps the best. The baseline ``"cmaes"`` flies each
+generation as one batch (:mod:`jaxfc.tuning.optimise`).
 """
 
 from __future__ import annotations
@@ -44,8 +53,17 @@ from .. import study_config as S
 from ..build import build_closed_loop
 from ..runner import atomic_folder, package_versions
 from ..tune_config import TuneConfig, load_tuning
-from .objective import MARGIN_KEYS, TERMS, MarginRequirement, Objective
-from .optimise import nelder_mead, optimise, random_search
+from .objective import MARGIN_KEYS, TERMS, MarginRequirement, Objective, StabilityGuard
+from .optimise import (
+    Acceptance,
+    cmaes,
+    lbfgs,
+    nelder_mead,
+    optimise,
+    optimise_starts,
+    random_search,
+    spread_starts,
+)
 from .parameters import TUNABLES, Bounds, ParameterSpace
 from .problem import TuningProblem, dispersed_cases
 
@@ -77,6 +95,10 @@ def build_problem(cfg: TuneConfig, base: C.RunConfig, study: S.StudyConfig):
             m.min_phase_margin_deg,
             m.weight,
         )
+    guard = None
+    if o.stability_guard is not None:
+        g = o.stability_guard
+        guard = StabilityGuard(tuple(g.times_s), g.min_decay_rate_per_s, g.width_per_s, g.weight)
     objective = Objective(
         dict(o.weights),
         o.aggregation,
@@ -85,6 +107,7 @@ def build_problem(cfg: TuneConfig, base: C.RunConfig, study: S.StudyConfig):
         o.divergence_penalty,
         margins,
         o.smoothing_band,
+        guard,
     )
     spec = S.build_spec(study) if study.dispersions else None
     train = dispersed_cases(spec, cfg.train.seed, cfg.train.cases)
@@ -125,18 +148,22 @@ def _summary(e: dict) -> dict:
 def _history_rows(space, history, weights) -> list[dict]:
     rows = []
     for h in history:
+        aux = h["aux"] if isinstance(h["aux"], dict) else {}
         row = {
             "step": h["step"],
+            "start": h.get("start", 0),
             "objective_smooth": h["value"],
-            "objective_exact": float(h["aux"]["exact"]),
+            "objective_exact": float(aux.get("exact", np.nan)),
             "accepted": h["accepted"],
             "learning_rate": h["learning_rate"],
+            "step_scale": h.get("step_scale", 1.0),
+            "evaluations": h.get("evaluations", 1),
         }
         for key, v in space.config_values(h["z"]).items():
             for i, x in enumerate(np.atleast_1d(v)):
                 row[key if np.ndim(v) == 0 else f"{key}[{i}]"] = x
         for term in weights:
-            row[f"term.{term}"] = float(h["aux"]["terms"][term])
+            row[f"term.{term}"] = float(aux.get("terms", {}).get(term, np.nan))
         rows.append(row)
     return rows
 
@@ -153,12 +180,95 @@ def _baseline(cfg: TuneConfig, problem: TuningProblem, z0, budget_cases: int):
     b = cfg.baseline
     evaluations = b.evaluations or max(1, budget_cases // problem.train.size)
     t0 = time.perf_counter()
-    if b.method == "nelder_mead":
+    if b.method == "cmaes":
+        population, sigma = _cmaes_settings(cfg, z0)
+        z, trace = cmaes(problem.smooth_values, z0, evaluations, population, sigma, b.seed)
+    elif b.method == "nelder_mead":
         z, trace = nelder_mead(problem.smooth_value, z0, evaluations, b.initial_step)
     else:
         key = jax.random.key(b.seed)
         z, trace = random_search(problem.smooth_value, z0, evaluations, key, b.initial_step)
     return z, trace, time.perf_counter() - t0
+
+
+def _cmaes_settings(cfg: TuneConfig, z0) -> tuple[int, float]:
+    """CMA-ES population (pycma's default ``4 + floor(3 ln N)`` unless given) and sigma."""
+    b = cfg.baseline
+    size = sum(int(np.size(v)) for v in jax.tree_util.tree_leaves(z0))
+    population = b.population or 4 + int(np.floor(3 * np.log(size)))
+    return population, b.sigma or b.initial_step
+
+
+def _run_gradient(cfg: TuneConfig, problem: TuningProblem, z0, callback):
+    """The configured gradient method: ``(z_best, history of the best start, all entries,
+    info)``; ``info["cases"]`` the case evaluations spent by each trace point."""
+    o, n = cfg.optimizer, problem.train.size
+    accept = None
+    if o.accept is not None:
+        accept = Acceptance(o.accept.max_increase, o.accept.shrink, o.accept.max_tries)
+    info = {"method": o.name, "starts": o.starts, "best_start": 0}
+    if accept is not None:
+        info["accept"] = o.accept.model_dump()
+    if o.name == "lbfgs":
+        z, history = lbfgs(
+            problem.value_and_grad,
+            z0,
+            o.steps,
+            o.memory_size,
+            o.max_linesearch_steps,
+            o.patience,
+            o.min_improvement,
+            callback,
+        )
+        info["cases"] = (n * np.cumsum([h["evaluations"] for h in history])).tolist()
+        info["trace"] = [h["value"] if h["accepted"] else None for h in history]
+        return z, history, history, info
+    if o.starts == 1:
+        z, history = optimise(
+            problem.value_and_grad,
+            z0,
+            o.steps,
+            o.name,
+            o.learning_rate,
+            o.lr_decay,
+            o.patience,
+            o.min_improvement,
+            callback=callback,
+            accept=accept,
+        )
+        info["cases"] = [n * (i + 1) for i in range(len(history))]
+        info["trace"] = [h["value"] if h["accepted"] else None for h in history]
+        return z, history, history, info
+    zs = spread_starts(z0, o.starts, o.start_spread, jax.random.key(o.seed))
+    z, best, histories = optimise_starts(
+        problem.value_and_grad_population,
+        zs,
+        o.steps,
+        o.name,
+        o.learning_rate,
+        o.lr_decay,
+        o.patience,
+        o.min_improvement,
+        callback=lambda entries: callback(min(entries, key=lambda e: e["value"]))
+        if entries
+        else None,
+        accept=accept,
+    )
+    steps = max(len(h) for h in histories)
+    trace = []
+    for k in range(steps):
+        ok = [h[k]["value"] for h in histories if k < len(h) and h[k]["accepted"]]
+        trace.append(min(ok) if ok else None)
+    info["best_start"] = best
+    info["start_points"] = [problem.space.config_values(_at(zs, s)) for s in range(o.starts)]
+    info["cases"] = [n * o.starts * (k + 1) for k in range(steps)]
+    info["trace"] = trace
+    everything = [e for h in histories for e in h]
+    return z, histories[best], everything, info
+
+
+def _at(tree, i):
+    return jax.tree_util.tree_map(lambda x: x[i], tree)
 
 
 def run_tuning(path, out_root="tuning", overrides=None, progress: bool = True) -> Path:
@@ -181,27 +291,19 @@ def run_tuning(path, out_root="tuning", overrides=None, progress: bool = True) -
     )
 
     def show(entry):
-        aux = entry["aux"]
-        parts = {k: f"{float(aux['terms'][k]):.3g}" for k in weights}
-        if cfg.objective.margins is not None:
+        aux = entry["aux"] if isinstance(entry["aux"], dict) else {}
+        terms = aux.get("terms", {})
+        parts = {k: f"{float(terms[k]):.3g}" for k in weights if k in terms}
+        if "margin_penalty" in aux and (
+            cfg.objective.margins is not None or cfg.objective.stability_guard is not None
+        ):
             parts["margins"] = f"{float(aux['margin_penalty']):.3g}"
         bar.set_postfix(J=f"{entry['value']:.4g}", ok=entry["accepted"], **parts)
         bar.update(1)
 
     t0 = time.perf_counter()
     cases_start = problem.case_evaluations
-    o = cfg.optimizer
-    z_best, history = optimise(
-        problem.value_and_grad,
-        z0,
-        o.steps,
-        o.name,
-        o.learning_rate,
-        o.lr_decay,
-        o.patience,
-        o.min_improvement,
-        callback=show,
-    )
+    z_best, history, entries, gradient = _run_gradient(cfg, problem, z0, show)
     bar.close()
     timings["gradient_s"] = time.perf_counter() - t0
     gradient_cases = problem.case_evaluations - cases_start
@@ -216,6 +318,11 @@ def run_tuning(path, out_root="tuning", overrides=None, progress: bool = True) -
         timings["baseline_s"] = seconds
         baseline = {
             "method": cfg.baseline.method,
+            **(
+                dict(zip(("population", "sigma"), _cmaes_settings(cfg, z0), strict=True))
+                if cfg.baseline.method == "cmaes"
+                else {}
+            ),
             "evaluations": len(trace),
             "case_evaluations": len(trace) * problem.train.size,
             "trace": trace,
@@ -240,10 +347,15 @@ def run_tuning(path, out_root="tuning", overrides=None, progress: bool = True) -
         "after": {k: _summary(v) for k, v in after.items()},
         "gradient": {
             "steps": len(history) - 1,
-            "rejected_steps": sum(not h["accepted"] for h in history),
+            "rejected_steps": sum(not h["accepted"] for h in entries if h["step"] > 0),
             "case_evaluations": gradient_cases,
-            "trace": [h["value"] if h["accepted"] else None for h in history],
+            **gradient,
         },
+        "stability": (
+            {"start": problem.stability(z0), "tuned": problem.stability(z_best)}
+            if problem.objective.stability is not None
+            else None
+        ),
         "baseline": baseline,
         "compiles": problem.traces,
         "timings": timings,
@@ -258,7 +370,7 @@ def run_tuning(path, out_root="tuning", overrides=None, progress: bool = True) -
         study,
         tuned,
         info,
-        _history_rows(space, history, weights),
+        _history_rows(space, entries, weights),
         write_tuning_report,
     )
 
@@ -285,10 +397,13 @@ def _write_folder(out_root, cfg, base, study, tuned, info, rows, report) -> Path
         (tmp / "tuning.json").write_text(json.dumps(info, indent=2))
         _write_csv(rows, tmp / "history.csv")
         if info["baseline"] is not None:
+            b = info["baseline"]
+            per = b.get("population")
             _write_csv(
                 [
                     {"evaluation": i + 1, "objective_smooth": v}
-                    for i, v in enumerate(info["baseline"]["trace"])
+                    | ({"generation": i // per + 1} if per else {})
+                    for i, v in enumerate(b["trace"])
                 ],
                 tmp / "baseline.csv",
             )
