@@ -387,3 +387,57 @@ def test_the_new_methods_parse_from_a_tuning_file():
     assert cfg.objective.stability_guard.times_s == [1.0, 5.0]
     cfg, _, _ = load_tuning(QUICK, ["optimizer.name=lbfgs"])
     assert cfg.optimizer.name == "lbfgs"
+
+
+# -- jaxfc tune with the new methods ----------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def lbfgs_cmaes_folder(tmp_path_factory):
+    from jaxfc.cli import main
+
+    out = tmp_path_factory.mktemp("tune_methods")
+    args = [
+        "tune",
+        str(QUICK),
+        *SMALL[:4],
+        "optimizer.name=lbfgs",
+        "optimizer.steps=2",
+        "baseline.method=cmaes",
+        "baseline.population=3",
+        "baseline.evaluations=6",
+        "--out",
+        str(out),
+        "--no-progress",
+    ]
+    assert main(args) == 0
+    return out / "quick_rigid"
+
+
+def test_tune_with_lbfgs_and_cmaes_writes_the_usual_folder_and_counts_honestly(
+    lbfgs_cmaes_folder,
+):
+    import csv
+    import json
+
+    folder = lbfgs_cmaes_folder
+    for name in ("tuned.toml", "study.toml", "tuning.json", "history.csv", "baseline.csv"):
+        assert (folder / name).is_file(), name
+    for fig in ("trajectories.png", "baseline.png"):
+        assert (folder / "figures" / fig).stat().st_size > 1000
+    info = json.loads((folder / "tuning.json").read_text())
+    g, b, n = info["gradient"], info["baseline"], info["train_cases"]
+    # Gradient, forward and population programs: one compile each.
+    assert info["compiles"] == 3
+    # Every line-search trial is a counted case evaluation, and the trace says so.
+    history = list(csv.DictReader((folder / "history.csv").open()))
+    trials = sum(int(r["evaluations"]) for r in history)
+    assert g["method"] == "lbfgs" and trials >= len(history)
+    assert g["case_evaluations"] == n * trials == g["cases"][-1]
+    # CMA-ES: two generations of three, each generation one batch.
+    assert (b["method"], b["population"], b["evaluations"]) == ("cmaes", 3, 6)
+    assert b["case_evaluations"] == 6 * n
+    rows = list(csv.DictReader((folder / "baseline.csv").open()))
+    assert [int(r["generation"]) for r in rows] == [1, 1, 1, 2, 2, 2]
+    report = (folder / "report.md").read_text()
+    assert "L-BFGS, zoom line search" in report and "population 3" in report

@@ -344,6 +344,9 @@ def lbfgs(
     """
     x0, unravel = ravel_pytree(z0)
     dtype = x0.dtype
+    # The trial points come back through ``unravel``; start from it too, so that the start
+    # and the trials have the same types (a weakly typed start would compile twice).
+    z0 = unravel(x0)
     seen: list = []  # (x, value, aux) of every evaluation, in order
 
     def host(x):
@@ -375,18 +378,24 @@ def lbfgs(
         updates, state = opt.update(g, state, x, value=v, grad=g, value_fn=value_fn)
         return optax.apply_updates(x, updates), state
 
-    (f, aux), g = value_and_grad(z0)
-    if not _finite(float(f), g):
-        raise FloatingPointError(f"the objective or its gradient is not finite at the start ({f})")
-    seen.append((np.asarray(x0), float(f), aux))
+    # The start is evaluated through the callback too: JAX caches compiled functions per
+    # calling context, and one called both from here and from inside a callback would
+    # compile twice.
+    f, g = jax.jit(lambda x: jax.pure_callback(host, shapes, x))(x0)
+    _, f_start, aux = seen[-1]
+    if not _finite(f_start, g):
+        raise FloatingPointError(
+            f"the objective or its gradient is not finite at the start ({f_start})"
+        )
     state = opt.init(x0)
     # Start the state from this evaluation, so the first step does not repeat it.
-    state = optax.tree_utils.tree_set(state, value=jnp.asarray(f, dtype), grad=ravel_pytree(g)[0])
+    state = optax.tree_utils.tree_set(state, value=f, grad=g)
     x = x0
+    f = f_start
     history = [
         {
             "step": 0,
-            "value": float(f),
+            "value": f_start,
             "accepted": True,
             "learning_rate": 0.0,
             "step_scale": 1.0,

@@ -128,9 +128,12 @@ class TuningProblem:
         if guard is None:
             return {}
         if not hasattr(self, "_stability"):
-            self._stability = eqx.filter_jit(
-                lambda z, loop: stability_penalty(self.space.apply(loop, z), guard)
-            )
+
+            def guarded(z, loop):
+                self.traces += 1  # counts compilations
+                return stability_penalty(self.space.apply(loop, z), guard)
+
+            self._stability = eqx.filter_jit(guarded)
         g, sigma = self._stability(z, self.loop)
         return {"guard": float(g), "worst_pole": float(sigma)}
 

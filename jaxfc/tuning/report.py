@@ -222,8 +222,8 @@ def write_tuning_report(folder: Path, info: dict, rows: list[dict]) -> Path:
         how = ""
         if base["method"] == "cmaes":
             how = (
-                f" (population {base['population']}, sigma {base['sigma']:g}, each generation "
-                "flown as one batch)"
+                f", population {base['population']}, sigma {base['sigma']:g}, each generation "
+                "flown as one batch"
             )
         lines += [
             f"Derivative-free baseline ({base['method'].replace('_', ' ')}{how}): "

@@ -46,6 +46,7 @@ from pathlib import Path
 import jax
 import numpy as np
 import tomli_w
+from jax.flatten_util import ravel_pytree
 from tqdm import tqdm
 
 from .. import config as C
@@ -279,7 +280,9 @@ def run_tuning(path, out_root="tuning", overrides=None, progress: bool = True) -
     t_start = time.perf_counter()
     problem, validation = build_problem(cfg, base, study)
     space, weights = problem.space, cfg.objective.weights
-    z0 = space.initial(problem.loop)
+    # Strongly typed, as every later iterate is (a weakly typed start compiles twice).
+    flat, unravel = ravel_pytree(space.initial(problem.loop))
+    z0 = unravel(flat)
     timings = {}
 
     t0 = time.perf_counter()
