@@ -201,7 +201,7 @@ def test_stability_guard_gradient_equals_its_central_difference_float64():
         load_vehicle_cached.cache_clear()
         loop = build_closed_loop(load_config(RUNS / "ch2_guidance.toml"))
         load_vehicle_cached.cache_clear()
-        space = ParameterSpace.unbounded(("omega", "zeta"))
+        space = ParameterSpace.unbounded(("omega", "zeta", "integral_pole"))
         # Required decay 0.1 1/s: the least-damped pole (-0.017 1/s at 20 s) is past the
         # edge, where the barrier's gradient is what pushes the tuner back.
         guard = StabilityGuard((20.0, 50.0), min_decay_rate=0.1, width=0.1, weight=2.0)
@@ -210,13 +210,15 @@ def test_stability_guard_gradient_equals_its_central_difference_float64():
         z = space.initial(loop)
         g = grad(z)
         assert float(value(z)) > 0
-        for name in ("omega", "zeta"):
-            h = 1e-6
+        # h = 1e-4: the eigenvalues carry rounding of about 1e-13, so smaller steps are
+        # limited by it (the difference quotient's truncation error is ~1e-12 here).
+        for name in ("omega", "zeta", "integral_pole"):
+            h = 1e-4
             fd = (float(value({**z, name: z[name] + h})) - float(value({**z, name: z[name] - h})))
             fd /= 2 * h
             assert g[name].dtype == jnp.float64
             assert abs(float(g[name])) > 0
-            assert float(g[name]) == pytest.approx(fd, rel=1e-4, abs=1e-12)
+            assert float(g[name]) == pytest.approx(fd, rel=1e-5, abs=1e-14)
 
 
 def test_stability_guard_grows_towards_the_edge_and_is_negligible_well_inside():
@@ -271,13 +273,17 @@ def test_a_population_batch_gives_each_candidate_its_result_bit_for_bit(small_pr
     np.testing.assert_array_equal(again["per_case"], pop["per_case"])
     for p in range(4):
         alone = problem.evaluate(jax.tree_util.tree_map(lambda x, p=p: x[p], zs))
+        # What the cases fly: bit for bit.
         np.testing.assert_array_equal(pop["per_case"][p], alone["per_case"])
-        for key in ("exact", "smooth", "margin_penalty", "diverged"):
-            assert pop[key][p] == alone[key], (p, key)
+        assert pop["diverged"][p] == alone["diverged"]
         for term, value in alone["terms"].items():
             assert pop["terms"][term][p] == value, (p, term)
+        # The frozen-time guard on the nominal loop (not flown): to float32 rounding.
+        assert pop["margin_penalty"][p] == pytest.approx(alone["margin_penalty"], rel=2e-6)
+        for key in ("exact", "smooth"):
+            assert pop[key][p] == pytest.approx(alone[key], rel=2e-6, abs=0), (p, key)
     assert np.all(pop["margin_penalty"] > 0)  # the guard took part
-    assert len(set(pop["exact"].tolist())) == 4  # and the candidates differ
+    assert len(set(pop["per_case"][:, 0].tolist())) == 4  # and the candidates differ
 
 
 # -- Bad configs of the new methods ---------------------------------------------------

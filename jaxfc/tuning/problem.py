@@ -253,19 +253,24 @@ class TuningProblem:
         the population, whose arithmetic may round differently) and the case's values."""
         n = keys.shape[0]
         size = self.population_size(zs)
+        # Each candidate's leaves behind an optimisation barrier: computed on their own,
+        # not fused into (and rounded with) whatever consumes them.
         tuned = [
-            self._set_leaves(self.space.apply(loop, jax.tree_util.tree_map(lambda x: x[p], zs)))
+            jax.lax.optimization_barrier(
+                self._set_leaves(
+                    self.space.apply(loop, jax.tree_util.tree_map(lambda x: x[p], zs))
+                )
+            )
             for p in range(size)
         ]
         stacked = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *tuned)
         per_case = jax.tree_util.tree_map(lambda x: jnp.repeat(x, n, axis=0), stacked)
         case = jnp.tile(jnp.arange(n), size)
-        return {"leaves": per_case, "v": values[case]}, keys[case], size, n
+        return {"leaves": per_case, "v": values[case]}, keys[case], size, n, tuned
 
     def _forward_population(self, zs, loop, names, values, keys, found):
         self.traces += 1  # Python runs only while tracing: counts compilations
-        params, case_keys, size, n = self._population_batch(zs, loop, values, keys)
-        space = self.space
+        params, case_keys, size, n, tuned = self._population_batch(zs, loop, values, keys)
 
         def build(lp, p):
             return apply_quantities(names, eqx.tree_at(self._set_leaves, lp, p["leaves"]), p["v"])
@@ -280,8 +285,13 @@ class TuningProblem:
             self.solver,
             self.checkpoint_frames,
         )
-        penalty, margins = jax.vmap(lambda z, f: self._margins(space.apply(loop, z), f))(
-            zs, found
+        # Candidate by candidate from the same leaves (vectorised, it rounds otherwise).
+        penalty, margins = jax.tree_util.tree_map(
+            lambda *x: jnp.stack(x),
+            *[
+                self._margins(eqx.tree_at(self._set_leaves, loop, tuned[p]), found[p])
+                for p in range(size)
+            ],
         )
         smooth = self.objective.parts(result, smooth=True)
         exact = self.objective.parts(result, smooth=False)
@@ -334,8 +344,11 @@ class TuningProblem:
         axis ``P``) on the training cases, all ``P x n`` cases flown as one batch by one
         program (compiled once per population size). Returns per-candidate arrays:
         ``exact``, ``smooth``, ``margin_penalty`` and ``diverged`` ``(P,)``, ``margins``,
-        ``terms`` (name -> ``(P,)``) and ``per_case`` ``(P, n)``; each candidate's numbers
-        are, bit for bit, those :meth:`evaluate` gives it alone."""
+        ``terms`` (name -> ``(P,)``) and ``per_case`` ``(P, n)``. What each candidate's
+        cases fly (per-case values, terms, divergence) is, bit for bit, what
+        :meth:`evaluate` gives it alone; the frozen-time penalties (margins, stability
+        guard: computed on the tuned nominal loop, not flown) agree to float32 rounding,
+        as XLA fuses their arithmetic differently in the two programs."""
         if not hasattr(self, "_evaluate_population"):
             self._evaluate_population = eqx.filter_jit(self._forward_population)
         size = self.population_size(zs)
