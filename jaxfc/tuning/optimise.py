@@ -300,7 +300,9 @@ def optimise_starts(
             run.first["accepted"] = False
         runs.append(run)
     if not any(r.alive for r in runs):
-        raise FloatingPointError(f"the objective or its gradient is not finite at every start ({f})")
+        raise FloatingPointError(
+            f"the objective or its gradient is not finite at every start ({f})"
+        )
     histories = [[r.first] for r in runs]
     stopped = [not r.alive for r in runs]
     for step in range(1, steps + 1):
