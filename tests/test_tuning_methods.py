@@ -1,0 +1,449 @@
+"""The tuning methods beyond plain descent: step acceptance at a cliff, L-BFGS with its
+line search, multi-start, CMA-ES, the stability guard, and a population flown as one
+batch through the compiled simulator."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxfc.tuning import Acceptance, cmaes, lbfgs, optimise, optimise_starts
+
+
+def _toy(f):
+    """``value_and_grad`` of a toy objective, with its value as the exact one."""
+
+    @jax.jit
+    def vg(z):
+        v, g = jax.value_and_grad(f)(z)
+        return (v, {"exact": v}), g
+
+    return vg
+
+
+CLIFF = 1.8  # the toy's stability edge
+
+
+def _cliff(z):
+    """A bowl with its minimum at x = 3 beyond a cliff at x = 1.8: past the edge the
+    objective jumps to a flat 50 (a diverged case's penalty, no gradient)."""
+    x = z["x"]
+    return jnp.where(x < CLIFF, (x - 3.0) ** 2, 50.0)
+
+
+def test_backtracking_rejects_the_step_over_a_cliff_that_plain_adam_takes():
+    vg = _toy(_cliff)
+    z0 = {"x": jnp.array(0.0)}
+    _, plain = optimise(vg, z0, steps=12, optimizer="adam", learning_rate=0.5)
+    # Plain Adam walks over the edge and stays on the plateau: its momentum carries it.
+    over = [h for h in plain if h["accepted"] and float(h["z"]["x"]) >= CLIFF]
+    assert over and over[0]["value"] == pytest.approx(50.0)
+
+    accept = Acceptance(max_increase=0.1, shrink=0.5, max_tries=4)
+    z, guarded = optimise(vg, z0, steps=12, optimizer="adam", learning_rate=0.5, accept=accept)
+    accepted = [h for h in guarded if h["accepted"]]
+    rejected = [h for h in guarded if not h["accepted"]]
+    assert all(float(h["z"]["x"]) < CLIFF for h in accepted)
+    # The crossing proposal was flown, refused, and retried shorter on the safe side.
+    assert rejected and all(float(h["z"]["x"]) >= CLIFF for h in rejected)
+    first = guarded.index(rejected[0])
+    retry = guarded[first + 1]
+    assert retry["step_scale"] == pytest.approx(0.5 * rejected[0]["step_scale"])
+    # It ends at the edge, far better than plain Adam on the plateau.
+    assert 1.5 < float(z["x"]) < CLIFF
+    assert float(_cliff(z)) < 2.25 < plain[-1]["value"]
+
+
+def test_backtracking_takes_a_smooth_descent_as_plain_adam_does_until_it_overshoots():
+    vg = _toy(lambda z: jnp.sum((z["p"] - 1.0) ** 2))
+    accept = Acceptance(max_increase=0.05)
+    z0 = {"p": jnp.zeros(2)}
+    z, history = optimise(vg, z0, 300, "adam", 0.05, accept=accept)
+    _, plain = optimise(vg, z0, 300, "adam", 0.05)
+    np.testing.assert_allclose(np.asarray(z["p"]), 1.0, atol=1e-3)
+    # Adam walks from 0 to 1 in about 20 steps of 0.05, every one downhill: none is
+    # refused, and they are plain Adam's steps.
+    first_rejected = next(i for i, h in enumerate(history) if not h["accepted"])
+    assert first_rejected > 15
+    for a, b in zip(history[:first_rejected], plain[:first_rejected], strict=True):
+        np.testing.assert_array_equal(np.asarray(a["z"]["p"]), np.asarray(b["z"]["p"]))
+    # The first refusal is where plain Adam overshoots: its objective rose there.
+    assert plain[first_rejected]["value"] > plain[first_rejected - 1]["value"]
+
+
+def _rosenbrock(z):
+    x = z["x"]
+    return jnp.sum((1.0 - x[:-1]) ** 2 + 100.0 * (x[1:] - x[:-1] ** 2) ** 2)
+
+
+def test_lbfgs_with_its_line_search_converges_on_rosenbrock_and_counts_every_evaluation():
+    calls = []
+    vg = _toy(_rosenbrock)
+
+    def counted(z):
+        calls.append(1)
+        return vg(z)
+
+    z0 = {"x": jnp.array([-1.2, 1.0, -0.5])}
+    z, history = lbfgs(counted, z0, steps=80)
+    np.testing.assert_allclose(np.asarray(z["x"]), 1.0, atol=1e-3)
+    assert history[-1]["value"] < 1e-6
+    # Every evaluation (line-search trials included) went through the given function.
+    assert sum(h["evaluations"] for h in history) == len(calls)
+    assert len(calls) < 200  # far fewer than a first-order method needs here
+
+
+def test_lbfgs_minimises_a_quadratic_in_a_few_steps():
+    a = jnp.array([[3.0, 0.5], [0.5, 1.0]])
+    target = jnp.array([0.7, -0.4])
+    vg = _toy(lambda z: 0.5 * (z["p"] - target) @ a @ (z["p"] - target))
+    z, history = lbfgs(vg, {"p": jnp.zeros(2)}, steps=20, patience=3, min_improvement=1e-9)
+    np.testing.assert_allclose(np.asarray(z["p"]), np.asarray(target), atol=1e-4)
+    assert len(history) - 1 < 20
+
+
+def _double_well(z):
+    """Two basins: x = -1 (value 0.5) and x = +2 (value 0)."""
+    x = z["x"]
+    return jnp.minimum((x + 1.0) ** 2 + 0.5, (x - 2.0) ** 2)
+
+
+def _batched(f, poison=None):
+    """A batched ``value_and_grad`` over a start axis; ``poison``: the start made to
+    diverge (NaN) after its first evaluation."""
+    vg = jax.jit(jax.vmap(jax.value_and_grad(f)))
+    count = [0]
+
+    def batch(zs):
+        v, g = vg(zs)
+        if poison is not None and count[0] > 0:
+            v = v.at[poison].set(jnp.nan)
+            g = jax.tree_util.tree_map(lambda x: x.at[poison].set(jnp.nan), g)
+        count[0] += 1
+        return (v, {"exact": v}), g
+
+    return batch
+
+
+def test_multi_start_returns_the_best_start():
+    zs = {"x": jnp.array([-1.5, 0.2, 3.5])}  # two in the shallow basin, one in the deep
+    z, best, histories = optimise_starts(_batched(_double_well), zs, 60, "adam", 0.1)
+    assert best == 2
+    assert float(z["x"]) == pytest.approx(2.0, abs=1e-2)
+    assert len(histories) == 3 and all(h[0]["start"] == s for s, h in enumerate(histories))
+    assert float(histories[0][-1]["z"]["x"]) == pytest.approx(-1.0, abs=0.05)
+
+
+def test_a_diverging_start_does_not_poison_the_others():
+    zs = {"x": jnp.array([-1.5, 0.2, 3.5])}
+    _, best, clean = optimise_starts(_batched(_double_well), zs, 30, "adam", 0.1)
+    _, best_p, poisoned = optimise_starts(_batched(_double_well, poison=2), zs, 30, "adam", 0.1)
+    # Start 2 (the deep basin) diverges from its first step on: all its steps are
+    # rejected, it never leaves its start, and it cannot be the best.
+    assert not any(h["accepted"] for h in poisoned[2][1:])
+    assert all(float(h["aux"]["exact"]) != float(h["aux"]["exact"]) for h in poisoned[2][1:])
+    assert best == 2 and best_p != 2
+    # The other starts took exactly the steps they take without it.
+    for s in (0, 1):
+        assert len(poisoned[s]) == len(clean[s])
+        for a, b in zip(poisoned[s], clean[s], strict=True):
+            assert a["value"] == b["value"] and a["accepted"] == b["accepted"]
+            assert float(a["z"]["x"]) == float(b["z"]["x"])
+
+
+def test_multi_start_with_backtracking_keeps_every_start_off_the_cliff():
+    zs = {"x": jnp.array([0.0, -0.5])}
+    accept = Acceptance(max_increase=0.1)
+    z, _, histories = optimise_starts(_batched(_cliff), zs, 15, "adam", 0.5, accept=accept)
+    for h in histories:
+        assert all(float(e["z"]["x"]) < CLIFF for e in h if e["accepted"])
+        assert any(not e["accepted"] for e in h)
+    assert float(z["x"]) < CLIFF
+
+
+def test_cmaes_finds_a_toy_optimum_within_its_budget_a_generation_per_batch():
+    target = np.array([0.3, -1.2, 2.0])
+    batches = []
+
+    def population(zs):
+        p = np.asarray(zs["p"])
+        batches.append(p.shape[0])
+        return np.sum((p - target) ** 2, axis=1) + 0.1 * np.sum(np.cos(3 * (p - target)) - 1, axis=1)
+
+    z, trace = cmaes(population, {"p": jnp.zeros(3)}, evaluations=800, population=10, sigma=0.5)
+    assert len(trace) <= 800 and set(batches) == {10}
+    assert len(trace) == 10 * len(batches)
+    np.testing.assert_allclose(np.asarray(z["p"]), target, atol=1e-3)
+    assert min(trace) == pytest.approx(float(population({"p": jnp.asarray(z["p"])[None]})[0]))
+
+
+def test_cmaes_treats_a_diverged_candidate_as_a_bad_one():
+    def population(zs):
+        p = np.asarray(zs["p"])
+        v = np.sum((p - 1.0) ** 2, axis=1)
+        return np.where(p[:, 0] > 1.5, np.nan, v)  # NaN beyond x0 = 1.5
+
+    z, trace = cmaes(population, {"p": jnp.zeros(2)}, 400, 8, 0.5, seed=3)
+    assert all(np.isfinite(trace))
+    np.testing.assert_allclose(np.asarray(z["p"]), 1.0, atol=1e-2)
+
+
+# -- The stability guard ------------------------------------------------------------
+
+
+def test_stability_guard_gradient_equals_its_central_difference_float64():
+    from jaxfc.build import build_closed_loop, load_vehicle_cached
+    from jaxfc.config import load_config
+    from jaxfc.tuning import ParameterSpace, StabilityGuard
+    from jaxfc.tuning.objective import stability_penalty
+
+    with jax.enable_x64(True):
+        load_vehicle_cached.cache_clear()
+        loop = build_closed_loop(load_config(RUNS / "ch2_guidance.toml"))
+        load_vehicle_cached.cache_clear()
+        space = ParameterSpace.unbounded(("omega", "zeta", "integral_pole"))
+        # Required decay 0.1 1/s: the least-damped pole (-0.017 1/s at 20 s) is past the
+        # edge, where the barrier's gradient is what pushes the tuner back.
+        guard = StabilityGuard((20.0, 50.0), min_decay_rate=0.1, width=0.1, weight=2.0)
+        value = jax.jit(lambda z: stability_penalty(space.apply(loop, z), guard)[0])
+        grad = jax.jit(jax.grad(lambda z: stability_penalty(space.apply(loop, z), guard)[0]))
+        z = space.initial(loop)
+        g = grad(z)
+        assert float(value(z)) > 0
+        # h = 1e-4: the eigenvalues carry rounding of about 1e-13, so smaller steps are
+        # limited by it (the difference quotient's truncation error is ~1e-12 here).
+        for name in ("omega", "zeta", "integral_pole"):
+            h = 1e-4
+            fd = (float(value({**z, name: z[name] + h})) - float(value({**z, name: z[name] - h})))
+            fd /= 2 * h
+            assert g[name].dtype == jnp.float64
+            assert abs(float(g[name])) > 0
+            assert float(g[name]) == pytest.approx(fd, rel=1e-5, abs=1e-14)
+
+
+def test_stability_guard_grows_towards_the_edge_and_is_negligible_well_inside():
+    from jaxfc.tuning import StabilityGuard
+
+    guard = StabilityGuard((0.0,), min_decay_rate=0.5, width=0.1)
+    barrier = lambda sigma: float(  # noqa: E731
+        guard.weight * jax.nn.softplus((sigma + guard.min_decay_rate) / guard.width) ** 2
+    )
+    inside, near, edge, beyond = barrier(-1.5), barrier(-0.6), barrier(-0.5), barrier(0.0)
+    assert inside < 1e-8 < near < edge < beyond
+    assert edge == pytest.approx(np.log(2.0) ** 2)
+
+
+# -- Populations through the compiled simulator -------------------------------------
+
+ROOT = __import__("pathlib").Path(__file__).resolve().parent.parent
+RUNS = ROOT / "configs" / "runs"
+QUICK = ROOT / "configs" / "tuning" / "quick_rigid.toml"
+SMALL = [
+    "run.solver=euler",
+    "tuning.t_final_s=2.0",
+    "train.cases=2",
+    "validation.cases=3",
+    "objective.stability_guard.times_s=[1.0]",
+    "objective.stability_guard.min_decay_rate_per_s=0.05",
+]
+
+
+@pytest.fixture(scope="module")
+def small_problem():
+    from jaxfc.tune_config import load_tuning
+    from jaxfc.tuning.run import build_problem
+
+    cfg, base, study = load_tuning(QUICK, SMALL)
+    problem, _ = build_problem(cfg, base, study)
+    return problem
+
+
+def test_a_population_batch_gives_each_candidate_its_result_bit_for_bit(small_problem):
+    problem = small_problem
+    z0 = problem.space.initial(problem.loop)
+    # The start, two neighbours and one far out (bandwidth and Gamma near their bounds).
+    zs = jax.tree_util.tree_map(lambda x: jnp.stack([x, x + 0.3, x - 0.2, x + 4.0]), z0)
+    traces = problem.traces
+    pop = problem.evaluate_population(zs)
+    assert problem.traces == traces + 1  # one program for the whole population
+    before = problem.case_evaluations
+    again = problem.evaluate_population(zs)
+    assert problem.traces == traces + 1  # and not compiled again
+    assert problem.case_evaluations == before + 4 * problem.train.size
+    np.testing.assert_array_equal(again["per_case"], pop["per_case"])
+    for p in range(4):
+        alone = problem.evaluate(jax.tree_util.tree_map(lambda x, p=p: x[p], zs))
+        # What the cases fly: bit for bit.
+        np.testing.assert_array_equal(pop["per_case"][p], alone["per_case"])
+        assert pop["diverged"][p] == alone["diverged"]
+        for term, value in alone["terms"].items():
+            assert pop["terms"][term][p] == value, (p, term)
+        # The frozen-time guard on the nominal loop (not flown): to float32 rounding.
+        assert pop["margin_penalty"][p] == pytest.approx(alone["margin_penalty"], rel=2e-6)
+        for key in ("exact", "smooth"):
+            assert pop[key][p] == pytest.approx(alone[key], rel=2e-6, abs=0), (p, key)
+    assert np.all(pop["margin_penalty"] > 0)  # the guard took part
+    assert len(set(pop["per_case"][:, 0].tolist())) == 4  # and the candidates differ
+
+
+# -- Bad configs of the new methods ---------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "overrides, message",
+    [
+        (
+            ["optimizer.accept.max_increase=-0.1"],
+            r"optimizer\.accept\.max_increase = -0\.1: Input should be greater than or equal to 0",
+        ),
+        (
+            ["optimizer.accept.shrink=1.5"],
+            r"optimizer\.accept\.shrink = 1\.5: Input should be less than 1",
+        ),
+        (
+            ["optimizer.accept.max_tries=0"],
+            r"optimizer\.accept\.max_tries = 0: Input should be greater than or equal to 1",
+        ),
+        (["optimizer.starts=0"], r"optimizer\.starts = 0: Input should be greater than or equal to 1"),
+        (
+            ["optimizer.name=lbfgs", "optimizer.accept.max_increase=0.1"],
+            r"optimizer\.accept = \{.*'max_increase': 0\.1.*\}: with optimizer\.name = 'lbfgs' the line search accepts the steps",
+        ),
+        (
+            ["optimizer.name=lbfgs", "optimizer.starts=3"],
+            r"optimizer\.starts = 3: multi-start flies its starts in lockstep as one batch, which the per-start line searches of 'lbfgs' cannot share",
+        ),
+        (["baseline.method=cma"], r"baseline\.method = 'cma': Input should be 'cmaes'"),
+        (
+            ["baseline.method=cmaes", "baseline.population=1"],
+            r"baseline\.population = 1: CMA-ES needs at least 2 candidates per generation",
+        ),
+        (
+            ["baseline.method=cmaes", "baseline.population=8", "baseline.evaluations=5"],
+            r"baseline\.evaluations = 5: fewer than one generation \(baseline\.population = 8\)",
+        ),
+        (
+            ["baseline.method=cmaes", "baseline.sigma=0"],
+            r"baseline\.sigma = 0: Input should be greater than 0",
+        ),
+        (
+            ["baseline.population=8"],
+            r"baseline\.population = 8: only for baseline\.method = 'cmaes' \(method is 'nelder_mead'\)",
+        ),
+        (
+            ["baseline.method=random_search", "baseline.sigma=0.5"],
+            r"baseline\.sigma = 0\.5: only for baseline\.method = 'cmaes'",
+        ),
+        (
+            ["objective.stability_guard.times_s=[]"],
+            r"objective\.stability_guard\.times_s: give at least one time",
+        ),
+        (
+            ["objective.stability_guard.times_s=[50.0]"],
+            r"objective\.stability_guard\.times_s\[0\] = 50\.0: after the end of the flight \(run\.t_final_s = 12\.0\)",
+        ),
+        (
+            ["objective.stability_guard.times_s=[1.0]", "objective.stability_guard.width_per_s=0"],
+            r"objective\.stability_guard\.width_per_s = 0: Input should be greater than 0",
+        ),
+        (
+            ["objective.stability_guard.times_s=[1.0]", "objective.stability_guard.min_decay_rate_per_s=-1"],
+            r"objective\.stability_guard\.min_decay_rate_per_s = -1: Input should be greater than or equal to 0",
+        ),
+    ],
+)
+def test_bad_method_configs_are_refused_naming_field_value_and_rule(overrides, message):
+    from jaxfc.config import ConfigError
+    from jaxfc.tune_config import load_tuning
+
+    with pytest.raises(ConfigError, match=message):
+        load_tuning(QUICK, overrides)
+
+
+def test_cmaes_on_a_single_tuned_number_is_refused(tmp_path):
+    from jaxfc.config import ConfigError
+    from jaxfc.tune_config import load_tuning
+
+    text = QUICK.read_text().replace("../runs/ch2_guidance.toml", str(RUNS / "ch2_guidance.toml"))
+    start, end = text.index("[tunables.gamma]"), text.index("[objective]")
+    path = tmp_path / "one.toml"
+    path.write_text(text[:start] + text[end:])
+    with pytest.raises(ConfigError, match=r"baseline\.method = 'cmaes': CMA-ES needs at least 2 tuned numbers; the tunables \['omega'\] have 1"):
+        load_tuning(path, ["baseline.method=cmaes"])
+    load_tuning(path, ["baseline.method=nelder_mead"])  # the same file is fine otherwise
+
+
+def test_the_new_methods_parse_from_a_tuning_file():
+    from jaxfc.tune_config import load_tuning
+
+    cfg, _, _ = load_tuning(
+        QUICK,
+        [
+            "optimizer.accept.max_increase=0.05",
+            "optimizer.starts=4",
+            "baseline.method=cmaes",
+            "baseline.population=6",
+            "baseline.sigma=0.4",
+            "objective.stability_guard.times_s=[1.0,5.0]",
+        ],
+    )
+    assert cfg.optimizer.accept.max_increase == 0.05 and cfg.optimizer.accept.shrink == 0.5
+    assert cfg.optimizer.starts == 4
+    assert (cfg.baseline.method, cfg.baseline.population, cfg.baseline.sigma) == ("cmaes", 6, 0.4)
+    assert cfg.objective.stability_guard.times_s == [1.0, 5.0]
+    cfg, _, _ = load_tuning(QUICK, ["optimizer.name=lbfgs"])
+    assert cfg.optimizer.name == "lbfgs"
+
+
+# -- jaxfc tune with the new methods ----------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def lbfgs_cmaes_folder(tmp_path_factory):
+    from jaxfc.cli import main
+
+    out = tmp_path_factory.mktemp("tune_methods")
+    args = [
+        "tune",
+        str(QUICK),
+        *SMALL[:4],
+        "optimizer.name=lbfgs",
+        "optimizer.steps=2",
+        "baseline.method=cmaes",
+        "baseline.population=3",
+        "baseline.evaluations=6",
+        "--out",
+        str(out),
+        "--no-progress",
+    ]
+    assert main(args) == 0
+    return out / "quick_rigid"
+
+
+def test_tune_with_lbfgs_and_cmaes_writes_the_usual_folder_and_counts_honestly(
+    lbfgs_cmaes_folder,
+):
+    import csv
+    import json
+
+    folder = lbfgs_cmaes_folder
+    for name in ("tuned.toml", "study.toml", "tuning.json", "history.csv", "baseline.csv"):
+        assert (folder / name).is_file(), name
+    for fig in ("trajectories.png", "baseline.png"):
+        assert (folder / "figures" / fig).stat().st_size > 1000
+    info = json.loads((folder / "tuning.json").read_text())
+    g, b, n = info["gradient"], info["baseline"], info["train_cases"]
+    # Gradient, forward and population programs: one compile each.
+    assert info["compiles"] == 3
+    # Every line-search trial is a counted case evaluation, and the trace says so.
+    history = list(csv.DictReader((folder / "history.csv").open()))
+    trials = sum(int(r["evaluations"]) for r in history)
+    assert g["method"] == "lbfgs" and trials >= len(history)
+    assert g["case_evaluations"] == n * trials == g["cases"][-1]
+    # CMA-ES: two generations of three, each generation one batch.
+    assert (b["method"], b["population"], b["evaluations"]) == ("cmaes", 3, 6)
+    assert b["case_evaluations"] == 6 * n
+    rows = list(csv.DictReader((folder / "baseline.csv").open()))
+    assert [int(r["generation"]) for r in rows] == [1, 1, 1, 2, 2, 2]
+    report = (folder / "report.md").read_text()
+    assert "L-BFGS, zoom line search" in report and "population 3" in report
