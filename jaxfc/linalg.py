@@ -16,6 +16,7 @@ The functions take the shapes of ``@`` and return what ``@`` returns, to float r
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
@@ -102,8 +103,26 @@ def solve_small(a: Float[Array, "k k"], b: Float[Array, "k m"]) -> Float[Array, 
         ]
         return jnp.stack([row0, row1], axis=-2)
     if k <= _UNROLL:
-        return _eliminate(a, b)
+        return _solve_unrolled(a, b)
     return jnp.linalg.solve(a, b)
+
+
+@jax.custom_jvp
+def _solve_unrolled(a, b):
+    return _eliminate(a, b)
+
+
+@_solve_unrolled.defjvp
+def _solve_unrolled_jvp(primals, tangents):
+    """``dx = A^-1 (db - dA x)``, with the factors of ``A`` computed once and applied to
+    ``b`` and to the tangent: the derivative costs two triangular sweeps per tangent,
+    not the derivative of every elimination step (and the tangent map is linear in
+    ``(dA, db)``, so reverse mode transposes it as it stands)."""
+    a, b = primals
+    da, db = tangents
+    factors = _factor(a)
+    x = _apply(factors, b)
+    return x, _apply(factors, db - matmul(da, x))
 
 
 def _eliminate(a, b):
@@ -129,6 +148,56 @@ def _eliminate(a, b):
         for j in range(i + 1, k):
             rhs = rhs - rows[i][..., j, None] * x[j]
         x[i] = rhs / rows[i][..., i, None]
+    return jnp.stack(x, axis=-2)
+
+
+def _factor(a):
+    """The elimination of :func:`_eliminate` on ``a`` alone: per column the pivot's index
+    and the multipliers, and the upper-triangular rows left."""
+    k = a.shape[-1]
+    rows = [a[..., i, :] for i in range(k)]
+    steps = []
+    for c in range(k):
+        below = rows[c:]
+        size = jnp.stack([jnp.abs(r[..., c]) for r in below], axis=-1)
+        choice = jnp.argmax(size, axis=-1)[..., None]
+        pivot, swapped = _swap(rows, c, choice)
+        rows[c] = pivot
+        multipliers = []
+        for j, r in enumerate(swapped, start=c + 1):
+            m = r[..., c, None] / pivot[..., c, None]
+            multipliers.append(m)
+            rows[j] = r - m * pivot
+        steps.append((choice, multipliers))
+    return steps, rows
+
+
+def _swap(rows, c, choice):
+    """``(the pivot row, the rows below c with row c in the pivot row's place)``."""
+    below = rows[c:]
+    pivot = below[0]
+    for j, r in enumerate(below[1:], start=1):
+        pivot = jnp.where(choice == j, r, pivot)
+    swapped = [jnp.where(choice == j, rows[c], r) for j, r in enumerate(below[1:], start=1)]
+    return pivot, swapped
+
+
+def _apply(factors, b):
+    """``A^-1 b`` from :func:`_factor`'s factors of ``A`` (linear in ``b``)."""
+    steps, upper = factors
+    k = len(upper)
+    rows = [b[..., i, :] for i in range(k)]
+    for c, (choice, multipliers) in enumerate(steps):
+        pivot, swapped = _swap(rows, c, choice)
+        rows[c] = pivot
+        for j, (r, m) in enumerate(zip(swapped, multipliers, strict=True), start=c + 1):
+            rows[j] = r - m * pivot
+    x = [None] * k
+    for i in reversed(range(k)):
+        rhs = rows[i]
+        for j in range(i + 1, k):
+            rhs = rhs - upper[i][..., j, None] * x[j]
+        x[i] = rhs / upper[i][..., i, None]
     return jnp.stack(x, axis=-2)
 
 

@@ -39,7 +39,11 @@ __all__ = [
     "BatchedSystem",
     "FixedStepRK",
     "RunningPeaks",
+    "GRADIENT_MODES",
+    "nearest_divisor",
 ]
+
+GRADIENT_MODES = ("reverse", "reverse_block", "reverse_store", "forward")
 
 
 class FixedStepRK(diffrax.AbstractSolver):
@@ -168,7 +172,8 @@ def simulate(
     dt: float,
     solver: str = "heun",
     save_history: bool = False,
-    checkpoint_frames: bool = False,
+    gradient: str | None = None,
+    block: int | None = None,
 ) -> SimulationResult:
     """Simulate one case of ``system`` (e.g. a :class:`~jaxfc.closed_loop.PitchClosedLoop`).
 
@@ -181,12 +186,37 @@ def simulate(
         dt: integration step (s), dividing the sample period.
         solver: a key of :data:`SOLVERS`.
         save_history: also return per-frame time histories.
-        checkpoint_frames: rematerialise each frame in reverse mode (``jax.checkpoint``),
-            so ``jax.grad`` stores only the per-frame carry, not every step's residuals:
-            memory bounded for long flights at the price of one more forward pass.
+        gradient: how the flight is to be differentiated, one of :data:`GRADIENT_MODES`,
+            or ``None`` for a flight that is not differentiated (see below).
+        block: frames per rematerialised block for ``gradient = "reverse_block"``
+            (default: the divisor of the frame count nearest its square root).
 
-    Jit it with ``t_final``, ``dt``, ``solver`` and ``save_history`` static.
+    **Differentiating a flight.** With ``gradient = None`` each frame is one
+    ``diffrax.diffeqsolve``; that is the flight every simulation, study and stored result
+    flies. Differentiated through, diffrax's checkpointed adjoint of each frame's solve
+    (5 steps of 2 ms in a 10 ms frame) keeps about log2 of its steps and recomputes the
+    rest, and the frame's own rematerialisation recomputes it again: each frame's forward
+    is flown several times over in the reverse pass. With a ``gradient`` mode each frame
+    is instead a ``lax.scan`` over the same diffrax solver's ``step`` (same method, same
+    step times; the values agree with the diffeqsolve flight to float32 rounding, not
+    bit for bit), which JAX differentiates like any scan, and the frames are kept as:
+
+    * ``"reverse"``: each frame rematerialised in the reverse pass (``jax.checkpoint``):
+      the scan stores one carry per frame and recomputes one frame's forward at a time;
+    * ``"reverse_block"``: blocks of ``block`` frames rematerialised: one carry per block
+      is stored, and one block's residuals at a time (memory ~ sqrt of the frame count);
+    * ``"reverse_store"``: every step's residuals stored (no recomputation; memory grows
+      with cases x frames x the loop's intermediates);
+    * ``"forward"``: nothing rematerialised; for ``jax.jvp`` / ``jax.jacfwd``, whose
+      tangents are carried along the flight and store nothing.
+
+    Jit it with ``t_final``, ``dt``, ``solver``, ``save_history``, ``gradient`` and
+    ``block`` static.
     """
+    if gradient is not None and gradient not in GRADIENT_MODES:
+        raise ValueError(
+            f"gradient = {gradient!r} unknown; use None or one of {', '.join(GRADIENT_MODES)}"
+        )
     num_frames, steps = frame_counts(t_final, dt, system.sample_period)
     frame = system.sample_period
     batch = system.batch_shape if isinstance(system, BatchedSystem) else ()
@@ -201,7 +231,7 @@ def simulate(
             size=2,
         )
         r = simulate(
-            twice, jnp.concatenate([key, key]), t_final, dt, solver, save_history, checkpoint_frames
+            twice, jnp.concatenate([key, key]), t_final, dt, solver, save_history, gradient, block
         )
         return r.first(1)
     if batch:
@@ -230,21 +260,24 @@ def simulate(
         t0 = k * frame
         meas = system.measure(t0, y, frame_noise)
         y = system.at_sample(t0, y, meas)
-        sol = diffrax.diffeqsolve(
-            term,
-            ode_solver,
-            0.0,
-            frame,
-            dt,
-            y,
-            args=(t0, meas),
-            saveat=saveat,
-            stepsize_controller=diffrax.ConstantStepSize(),
-            max_steps=steps + 1,
-            throw=False,
-        )
-        y_end = jax.tree_util.tree_map(lambda a: a[-1], sol.ys)
-        step_peaks = sol.solver_state[1]
+        if gradient is None:
+            sol = diffrax.diffeqsolve(
+                term,
+                ode_solver,
+                0.0,
+                frame,
+                dt,
+                y,
+                args=(t0, meas),
+                saveat=saveat,
+                stepsize_controller=diffrax.ConstantStepSize(),
+                max_steps=steps + 1,
+                throw=False,
+            )
+            y_end = jax.tree_util.tree_map(lambda a: a[-1], sol.ys)
+            step_peaks = sol.solver_state[1]
+        else:
+            y_end, step_peaks = _stepped_frame(term, ode_solver, y, (t0, meas), frame, dt, steps)
         new_status = system.status(t0 + frame, y_end)
         ok = status == 0
         failing = ok & (new_status != 0)
@@ -260,7 +293,7 @@ def simulate(
             out["t"] = t0 * jnp.ones(())
         return (y_next, peaks, status, fail_time), out
 
-    if checkpoint_frames:
+    if gradient == "reverse":
         one_frame = jax.checkpoint(one_frame)
     carry0 = (
         y0,
@@ -268,7 +301,14 @@ def simulate(
         jnp.zeros(batch, jnp.int32),
         jnp.full(batch, jnp.nan),
     )
-    (y_final, peaks, status, fail_time), history = jax.lax.scan(one_frame, carry0, (frames, noise))
+    if gradient == "reverse_block":
+        (y_final, peaks, status, fail_time), history = _blocked_scan(
+            one_frame, carry0, (frames, noise), block or nearest_divisor(num_frames)
+        )
+    else:
+        (y_final, peaks, status, fail_time), history = jax.lax.scan(
+            one_frame, carry0, (frames, noise)
+        )
     metrics = {name: y_final["metrics"][i] for i, name in enumerate(INTEGRAL_METRICS)}
     metrics.update({name: peaks[i] for i, name in enumerate(PEAK_METRICS)})
     if batch:
@@ -277,6 +317,46 @@ def simulate(
             history = {k: v if k == "t" else jnp.moveaxis(v, -1, 0) for k, v in history.items()}
         y_final = jax.tree_util.tree_map(lambda a: jnp.moveaxis(a, -1, 0), y_final)
     return SimulationResult(metrics, status, fail_time, history, y_final)
+
+
+def _stepped_frame(term, solver, y, args, frame: float, dt: float, steps: int):
+    """One frame as a ``lax.scan`` over ``solver.step`` (a :class:`RunningPeaks`), at the
+    step times a constant-step ``diffeqsolve`` from 0 to ``frame`` takes: ``i dt``, the
+    last step ending exactly at ``frame``. Returns ``(y at frame, the frame's peaks)``."""
+    index = jnp.arange(steps, dtype=jnp.result_type(float))
+
+    def one_step(carry, i):
+        y, state = carry
+        t1 = jnp.where(i == steps - 1, frame, (i + 1) * dt)
+        y, _, _, state, _ = solver.step(term, i * dt, t1, y, args, state, False)
+        return (y, state), None
+
+    state = solver.init(term, 0.0, dt, y, args)
+    (y, state), _ = jax.lax.scan(one_step, (y, state), index)
+    return y, state[1]
+
+
+def nearest_divisor(n: int) -> int:
+    """The divisor of ``n`` nearest ``sqrt(n)`` (the block length of ``reverse_block``)."""
+    root = n**0.5
+    return min((d for d in range(1, n + 1) if n % d == 0), key=lambda d: (abs(d - root), d))
+
+
+def _blocked_scan(body, carry, xs, block: int):
+    """``lax.scan(body, carry, xs)`` as a scan over blocks of ``block`` steps, each block
+    rematerialised in the reverse pass (one stored carry per block)."""
+    n = jax.tree_util.tree_leaves(xs)[0].shape[0]
+    if n % block:
+        raise ValueError(f"block = {block} frames must divide the {n} frames of the flight")
+
+    @jax.checkpoint
+    def one_block(c, block_xs):
+        return jax.lax.scan(body, c, block_xs)
+
+    split = jax.tree_util.tree_map(lambda a: a.reshape(n // block, block, *a.shape[1:]), xs)
+    carry, out = jax.lax.scan(one_block, carry, split)
+    out = jax.tree_util.tree_map(lambda a: a.reshape(n, *a.shape[2:]), out)
+    return carry, out
 
 
 class RunningPeaks(diffrax.AbstractWrappedSolver):

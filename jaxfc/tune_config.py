@@ -119,6 +119,10 @@ class OptimizerSection(_Strict):
     lr_decay: Annotated[float, Field(gt=0, lt=1)] = 0.5
     patience: Count | None = None
     min_improvement: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 0.0
+    # How the gradient is taken (jaxfc.tuning.TuningProblem): "auto" picks forward mode
+    # for few tunables and block-rematerialised reverse mode for many.
+    gradient: Literal["auto", "reverse", "reverse_block", "reverse_store", "forward"] = "auto"
+    block_frames: Count | None = None  # frames per block of "reverse_block"
 
 
 class BaselineSection(_Strict):

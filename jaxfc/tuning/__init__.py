@@ -12,8 +12,10 @@
 * :mod:`~jaxfc.tuning.run` - ``jaxfc tune``: a tuning config to a tuning folder (tuned
   run config, report, figures).
 
-``jax.grad`` goes through the whole nonlinear, time-varying, saturating loop: the frame
-scan and each frame's diffrax solve (diffrax's checkpointed adjoint).
+The gradient goes through the whole nonlinear, time-varying, saturating loop, in forward
+mode (one tangent per tunable) or reverse mode (frames or blocks of frames
+rematerialised): :func:`~jaxfc.simulate.simulate` says how each mode keeps the flight,
+:func:`~jaxfc.tuning.problem.gradient_mode` which one ``"auto"`` picks.
 """
 
 from .objective import TERMS as TERMS
@@ -31,6 +33,8 @@ from .parameters import ParameterSpace as ParameterSpace
 from .parameters import Tunable as Tunable
 from .parameters import get_parameters as get_parameters
 from .parameters import set_parameters as set_parameters
+from .problem import FORWARD_MAX_TUNABLES as FORWARD_MAX_TUNABLES
 from .problem import CaseBatch as CaseBatch
 from .problem import TuningProblem as TuningProblem
 from .problem import dispersed_cases as dispersed_cases
+from .problem import gradient_mode as gradient_mode

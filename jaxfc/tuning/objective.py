@@ -302,9 +302,11 @@ class Objective:
         if unknown:
             raise ValueError(f"objective term {unknown[0]!r} unknown; terms: {', '.join(TERMS)}")
 
-    def simulate(self, loop, apply, values, keys, t_final, dt, solver="heun", checkpoint=False):
+    def simulate(
+        self, loop, apply, values, keys, t_final, dt, solver="heun", gradient=None, block=None
+    ):
         """Simulate the batch ``apply(loop, values_i)`` with noise ``keys_i``
-        (``checkpoint``: rematerialise each frame in reverse mode, see
+        (``gradient``, ``block``: how the flight is to be differentiated, see
         :func:`~jaxfc.simulate.simulate`)."""
         n = keys.shape[0]
         system = BatchedSystem(
@@ -313,7 +315,7 @@ class Objective:
             lambda s, v: SurrogateLoop(apply(s.loop, v), s.band),
             n,
         )
-        return simulate(system, keys, t_final, dt, solver, checkpoint_frames=checkpoint)
+        return simulate(system, keys, t_final, dt, solver, gradient=gradient, block=block)
 
     def parts(self, result, smooth: bool) -> dict:
         """Per-case terms, per-case values and the aggregate of a batch simulation."""

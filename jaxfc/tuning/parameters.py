@@ -189,6 +189,10 @@ class ParameterSpace(eqx.Module):
             for n, b in zip(self.names, self.bounds, strict=True)
         }
 
+    def size(self, loop) -> int:
+        """The number of scalar tunables (the length of the flattened ``z``) of ``loop``."""
+        return int(sum(jnp.size(v) for v in self.initial(loop).values()))
+
     def from_values(self, values: dict) -> dict:
         """Unconstrained ``z`` of SI ``values`` (each strictly inside its bounds)."""
         return {

@@ -24,10 +24,22 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..dispersion import NOISE_STREAM, DispersionSpec, apply_quantities, case_key
+from ..simulate import GRADIENT_MODES
 from .objective import MARGIN_KEYS, Objective, aggregate, crossings, margin_penalty
 from .parameters import ParameterSpace
 
-__all__ = ["CaseBatch", "TuningProblem", "dispersed_cases"]
+__all__ = ["CaseBatch", "TuningProblem", "dispersed_cases", "gradient_mode", "FORWARD_MAX_TUNABLES"]
+
+# Forward mode carries one tangent per tunable along the flight; reverse mode pays for a
+# recomputed forward pass and the adjoint whatever their number. Up to this many
+# tunables forward mode is the cheaper (benchmarks/bench_gradient.py measures both).
+FORWARD_MAX_TUNABLES = 8
+
+
+def gradient_mode(tunables: int) -> str:
+    """The gradient mode ``"auto"`` picks for ``tunables`` scalar tunables: ``"forward"``
+    up to :data:`FORWARD_MAX_TUNABLES`, ``"reverse_block"`` beyond."""
+    return "forward" if tunables <= FORWARD_MAX_TUNABLES else "reverse_block"
 
 
 class CaseBatch(eqx.Module):
@@ -76,9 +88,13 @@ class TuningProblem:
         objective: the :class:`~jaxfc.tuning.objective.Objective`.
         train: the training :class:`CaseBatch`.
         t_final, dt, solver: the simulation's horizon (s), step (s) and solver.
-        checkpoint_frames: rematerialise each frame in the reverse pass, so the gradient
-            stores only the per-frame carry (see :func:`~jaxfc.simulate.simulate`;
-            measured on 256 cases x 100 s: 26 % less peak memory for 18 % more time).
+        gradient: how the gradient is taken: ``"auto"`` (the default: :func:`gradient_mode`
+            by the number of tunables), or one of :data:`~jaxfc.simulate.GRADIENT_MODES`
+            (``"forward"``: ``jax.jacfwd``, one tangent per tunable carried along the
+            flight; the others ``jax.value_and_grad`` with the frames kept as
+            :func:`~jaxfc.simulate.simulate` describes).
+        block: frames per rematerialised block for ``"reverse_block"`` (``None``: the
+            divisor of the frame count nearest its square root).
     """
 
     loop: eqx.Module
@@ -88,15 +104,26 @@ class TuningProblem:
     t_final: float
     dt: float
     solver: str = "heun"
-    checkpoint_frames: bool = True
+    gradient: str = "auto"
+    block: int | None = None
 
     def __post_init__(self):
         self.case_evaluations = 0
         self.traces = 0
-        self._value_and_grad = eqx.filter_jit(
-            jax.value_and_grad(self._smooth_with_aux, has_aux=True)
-        )
-        self._evaluate = eqx.filter_jit(self._forward)
+        n = self.space.size(self.loop)
+        self.gradient_mode = gradient_mode(n) if self.gradient == "auto" else self.gradient
+        if self.gradient_mode not in GRADIENT_MODES:
+            raise ValueError(
+                f"gradient = {self.gradient!r} unknown; use 'auto' or one of "
+                + ", ".join(GRADIENT_MODES)
+            )
+        if self.gradient_mode == "forward":
+            self._value_and_grad = eqx.filter_jit(self._forward_value_and_grad)
+        else:
+            self._value_and_grad = eqx.filter_jit(
+                jax.value_and_grad(self._smooth_with_aux, has_aux=True)
+            )
+        self._evaluate = eqx.filter_jit(lambda *a: self._forward(*a, gradient=None))
 
     def tuned_loop(self, z):
         return self.space.apply(self.loop, z)
@@ -107,8 +134,10 @@ class TuningProblem:
             return jnp.zeros(()), jnp.zeros((0, len(MARGIN_KEYS)))
         return margin_penalty(loop, req, found)
 
-    def _forward(self, z, loop, names, values, keys, found):
+    def _forward(self, z, loop, names, values, keys, found, gradient="differentiated"):
         self.traces += 1  # Python runs only while tracing: counts compilations
+        if gradient == "differentiated":
+            gradient = self.gradient_mode
         tuned = self.space.apply(loop, z)
         result = self.objective.simulate(
             tuned,
@@ -118,7 +147,8 @@ class TuningProblem:
             self.t_final,
             self.dt,
             self.solver,
-            self.checkpoint_frames,
+            gradient,
+            self.block,
         )
         penalty, margins = self._margins(tuned, found)
         smooth = self.objective.parts(result, smooth=True)
@@ -141,6 +171,17 @@ class TuningProblem:
         out = self._forward(z, loop, names, values, keys, found)
         aux = {k: v for k, v in out.items() if not k.startswith("per_case") and k != "status"}
         return out["smooth"], aux
+
+    def _forward_value_and_grad(self, z, *rest):
+        """``value_and_grad`` by forward mode: ``jax.jacfwd`` pushes one tangent per
+        tunable through the flight alongside the primal (one flight, batched tangents)."""
+
+        def value(z):
+            v, aux = self._smooth_with_aux(z, *rest)
+            return v, (v, aux)
+
+        grad, (v, aux) = jax.jacfwd(value, has_aux=True)(z)
+        return (v, aux), grad
 
     def crossings(self, z) -> jax.Array:
         """Grid crossover frequencies of the tuned nominal loop (none without margins)."""

@@ -90,7 +90,26 @@ def build_problem(cfg: TuneConfig, base: C.RunConfig, study: S.StudyConfig):
     train = dispersed_cases(spec, cfg.train.seed, cfg.train.cases)
     validation = dispersed_cases(spec, cfg.validation.seed, cfg.validation.cases)
     run = base.run
-    problem = TuningProblem(loop, space, objective, train, run.t_final_s, run.dt_s, run.solver)
+    opt = cfg.optimizer
+    if opt.block_frames is not None:
+        frames = round(run.t_final_s / loop.sample_period)
+        if frames % opt.block_frames:
+            raise C.ConfigError(
+                f"optimizer.block_frames = {opt.block_frames}: must divide the flight's "
+                f"{frames} autopilot frames (run.t_final_s = {run.t_final_s} s at "
+                f"{loop.sample_period} s)"
+            )
+    problem = TuningProblem(
+        loop,
+        space,
+        objective,
+        train,
+        run.t_final_s,
+        run.dt_s,
+        run.solver,
+        gradient=opt.gradient,
+        block=opt.block_frames,
+    )
     return problem, validation
 
 
