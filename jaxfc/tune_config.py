@@ -153,6 +153,10 @@ class OptimizerSection(_Strict):
     seed: Annotated[int, Field(ge=0)] = 0
     memory_size: Count = 10  # lbfgs
     max_linesearch_steps: Count = 20  # lbfgs
+    # How the gradient is taken (jaxfc.tuning.TuningProblem): "auto" picks forward mode
+    # for few tunables and block-rematerialised reverse mode for many.
+    gradient: Literal["auto", "reverse", "reverse_block", "reverse_store", "forward"] = "auto"
+    block_frames: Count | None = None  # frames per block of "reverse_block"
 
 
 class BaselineSection(_Strict):

@@ -24,6 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..dispersion import NOISE_STREAM, DispersionSpec, apply_quantities, case_key
+from ..simulate import GRADIENT_MODES
 from .objective import (
     MARGIN_KEYS,
     Objective,
@@ -34,7 +35,18 @@ from .objective import (
 )
 from .parameters import TUNABLES, ParameterSpace
 
-__all__ = ["CaseBatch", "TuningProblem", "dispersed_cases"]
+__all__ = ["CaseBatch", "TuningProblem", "dispersed_cases", "gradient_mode", "FORWARD_MAX_TUNABLES"]
+
+# Forward mode carries one tangent per tunable along the flight; reverse mode pays for a
+# recomputed forward pass and the adjoint whatever their number. Up to this many
+# tunables forward mode is the cheaper (benchmarks/bench_gradient.py measures both).
+FORWARD_MAX_TUNABLES = 8
+
+
+def gradient_mode(tunables: int) -> str:
+    """The gradient mode ``"auto"`` picks for ``tunables`` scalar tunables: ``"forward"``
+    up to :data:`FORWARD_MAX_TUNABLES`, ``"reverse_block"`` beyond."""
+    return "forward" if tunables <= FORWARD_MAX_TUNABLES else "reverse_block"
 
 
 class CaseBatch(eqx.Module):
@@ -83,9 +95,13 @@ class TuningProblem:
         objective: the :class:`~jaxfc.tuning.objective.Objective`.
         train: the training :class:`CaseBatch`.
         t_final, dt, solver: the simulation's horizon (s), step (s) and solver.
-        checkpoint_frames: rematerialise each frame in the reverse pass, so the gradient
-            stores only the per-frame carry (see :func:`~jaxfc.simulate.simulate`): less
-            peak memory for more time (docs/benchmarks.md gives the figures).
+        gradient: how the gradient is taken: ``"auto"`` (the default: :func:`gradient_mode`
+            by the number of tunables), or one of :data:`~jaxfc.simulate.GRADIENT_MODES`
+            (``"forward"``: ``jax.jacfwd``, one tangent per tunable carried along the
+            flight; the others ``jax.value_and_grad`` with the frames kept as
+            :func:`~jaxfc.simulate.simulate` describes).
+        block: frames per rematerialised block for ``"reverse_block"`` (``None``: the
+            divisor of the frame count nearest its square root).
     """
 
     loop: eqx.Module
@@ -95,15 +111,26 @@ class TuningProblem:
     t_final: float
     dt: float
     solver: str = "heun"
-    checkpoint_frames: bool = True
+    gradient: str = "auto"
+    block: int | None = None
 
     def __post_init__(self):
         self.case_evaluations = 0
         self.traces = 0
-        self._value_and_grad = eqx.filter_jit(
-            jax.value_and_grad(self._smooth_with_aux, has_aux=True)
-        )
-        self._evaluate = eqx.filter_jit(self._forward)
+        n = self.space.size(self.loop)
+        self.gradient_mode = gradient_mode(n) if self.gradient == "auto" else self.gradient
+        if self.gradient_mode not in GRADIENT_MODES:
+            raise ValueError(
+                f"gradient = {self.gradient!r} unknown; use 'auto' or one of "
+                + ", ".join(GRADIENT_MODES)
+            )
+        if self.gradient_mode == "forward":
+            self._value_and_grad = eqx.filter_jit(self._forward_value_and_grad)
+        else:
+            self._value_and_grad = eqx.filter_jit(
+                jax.value_and_grad(self._smooth_with_aux, has_aux=True)
+            )
+        self._evaluate = eqx.filter_jit(lambda *a: self._forward(*a, gradient=None))
 
     def tuned_loop(self, z):
         return self.space.apply(self.loop, z)
@@ -137,8 +164,10 @@ class TuningProblem:
         g, sigma = self._stability(z, self.loop)
         return {"guard": float(g), "worst_pole": float(sigma)}
 
-    def _forward(self, z, loop, names, values, keys, found):
+    def _forward(self, z, loop, names, values, keys, found, gradient="differentiated"):
         self.traces += 1  # Python runs only while tracing: counts compilations
+        if gradient == "differentiated":
+            gradient = self.gradient_mode
         tuned = self.space.apply(loop, z)
         result = self.objective.simulate(
             tuned,
@@ -148,7 +177,8 @@ class TuningProblem:
             self.t_final,
             self.dt,
             self.solver,
-            self.checkpoint_frames,
+            gradient,
+            self.block,
         )
         penalty, margins = self._margins(tuned, found)
         smooth = self.objective.parts(result, smooth=True)
@@ -171,6 +201,17 @@ class TuningProblem:
         out = self._forward(z, loop, names, values, keys, found)
         aux = {k: v for k, v in out.items() if not k.startswith("per_case") and k != "status"}
         return out["smooth"], aux
+
+    def _forward_value_and_grad(self, z, *rest):
+        """``value_and_grad`` by forward mode: ``jax.jacfwd`` pushes one tangent per
+        tunable through the flight alongside the primal (one flight, batched tangents)."""
+
+        def value(z):
+            v, aux = self._smooth_with_aux(z, *rest)
+            return v, (v, aux)
+
+        grad, (v, aux) = jax.jacfwd(value, has_aux=True)(z)
+        return (v, aux), grad
 
     def crossings(self, z) -> jax.Array:
         """Grid crossover frequencies of the tuned nominal loop (none without margins)."""
@@ -268,7 +309,7 @@ class TuningProblem:
         case = jnp.tile(jnp.arange(n), size)
         return {"leaves": per_case, "v": values[case]}, keys[case], size, n, tuned
 
-    def _forward_population(self, zs, loop, names, values, keys, found):
+    def _forward_population(self, zs, loop, names, values, keys, found, gradient=None):
         self.traces += 1  # Python runs only while tracing: counts compilations
         params, case_keys, size, n, tuned = self._population_batch(zs, loop, values, keys)
 
@@ -283,7 +324,8 @@ class TuningProblem:
             self.t_final,
             self.dt,
             self.solver,
-            self.checkpoint_frames,
+            gradient,
+            self.block,
         )
         # Candidate by candidate from the same leaves (vectorised, it rounds otherwise).
         penalty, margins = jax.tree_util.tree_map(
@@ -309,7 +351,9 @@ class TuningProblem:
     def _smooth_population(self, zs, loop, names, values, keys, found):
         """Sum over the population of each candidate's smooth objective (its gradient in
         ``zs`` is each candidate's own gradient), with per-candidate parts as aux."""
-        out = self._forward_population(zs, loop, names, values, keys, found)
+        out = self._forward_population(
+            zs, loop, names, values, keys, found, gradient=self.gradient_mode
+        )
         o = self.objective
         agg = jax.vmap(lambda v: aggregate(v, o.aggregation, o.k, o.alpha))
         smooth = agg(out["per_case_smooth"]) + out["margin_penalty"]
@@ -387,9 +431,21 @@ class TuningProblem:
         is candidate ``p``'s own gradient. ``aux`` holds per-candidate ``exact``, parts
         and margins."""
         if not hasattr(self, "_value_and_grad_population"):
-            self._value_and_grad_population = eqx.filter_jit(
-                jax.value_and_grad(self._smooth_population, has_aux=True)
-            )
+            if self.gradient_mode == "forward":
+
+                def forward(zs, *rest):
+                    def value(zs):
+                        v, aux = self._smooth_population(zs, *rest)
+                        return v, (v, aux)
+
+                    grad, (v, aux) = jax.jacfwd(value, has_aux=True)(zs)
+                    return (v, aux), grad
+
+                self._value_and_grad_population = eqx.filter_jit(forward)
+            else:
+                self._value_and_grad_population = eqx.filter_jit(
+                    jax.value_and_grad(self._smooth_population, has_aux=True)
+                )
         size = self.population_size(zs)
         b = self.train
         found = self._population_crossings(zs, size)
