@@ -35,7 +35,13 @@ from .objective import (
 )
 from .parameters import TUNABLES, ParameterSpace
 
-__all__ = ["CaseBatch", "TuningProblem", "dispersed_cases", "gradient_mode", "FORWARD_MAX_TUNABLES"]
+__all__ = [
+    "CaseBatch",
+    "TuningProblem",
+    "dispersed_cases",
+    "gradient_mode",
+    "FORWARD_MAX_TUNABLES",
+]
 
 # Forward mode carries one tangent per tunable along the flight; reverse mode pays for a
 # recomputed forward pass and the adjoint whatever their number. Up to this many
@@ -408,8 +414,12 @@ class TuningProblem:
 
         penalty = [float(p) for p in out["margin_penalty"]]
         return {
-            "exact": np.array([agg(v) + p for v, p in zip(out["per_case_exact"], penalty)]),
-            "smooth": np.array([agg(v) + p for v, p in zip(out["per_case_smooth"], penalty)]),
+            "exact": np.array(
+                [agg(v) + p for v, p in zip(out["per_case_exact"], penalty, strict=True)]
+            ),
+            "smooth": np.array(
+                [agg(v) + p for v, p in zip(out["per_case_smooth"], penalty, strict=True)]
+            ),
             "margin_penalty": np.array(penalty),
             "margins": out["margins"],
             "terms": {
