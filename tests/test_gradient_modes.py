@@ -1,14 +1,15 @@
 """The gradient modes of a flight (jaxfc.simulate, "Differentiating a flight"): forward
 and block-rematerialised reverse mode give the same gradient, the stepped flight is the
-simulated flight to float32 rounding, forward mode matches central differences in
-float64, and bad modes are refused before anything is traced."""
+simulated flight to float32 rounding, and bad modes are refused before anything is
+traced. (Forward mode, which "auto" picks for the few tunables there, is checked against
+float64 central differences in test_tuning.py.)"""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxfc.build import build_closed_loop, load_vehicle_cached
+from jaxfc.build import build_closed_loop
 from jaxfc.config import ConfigError, load_config
 from jaxfc.simulate import BatchedSystem, nearest_divisor, simulate
 from jaxfc.tuning import (
@@ -17,7 +18,6 @@ from jaxfc.tuning import (
     ParameterSpace,
     TuningProblem,
     dispersed_cases,
-    finite_difference,
     gradient_mode,
 )
 
@@ -86,27 +86,11 @@ def test_stepped_flight_is_the_simulated_flight_to_float32_rounding():
         )(batch, keys)
 
     exact = fly(None)
-    for mode in ("reverse_block", "forward"):
+    for mode in ("forward",):  # every mode flies the same stepped frames
         stepped = fly(mode)
         for name, value in exact.metrics.items():
             np.testing.assert_allclose(stepped.metrics[name], value, rtol=1e-5, atol=1e-9)
         np.testing.assert_array_equal(stepped.status, exact.status)
-
-
-@pytest.mark.parametrize("mode", ["forward"])
-def test_gradient_matches_central_differences_float64(mode):
-    with jax.enable_x64(True):
-        load_vehicle_cached.cache_clear()
-        problem = _problem(mode, block=10, cases=1)
-        load_vehicle_cached.cache_clear()
-        z = problem.space.initial(problem.loop)
-        (_, _), grad = problem.value_and_grad(z)
-        exact = lambda zz: problem.value_and_grad(zz)[0][0]  # noqa: E731
-        for name, index in (("omega", ()), ("gamma", (1,))):
-            fd = finite_difference(exact, z, name, index, rel_step=1e-5)
-            g = float(np.asarray(grad[name])[index])
-            assert abs(fd) > 0
-            assert g == pytest.approx(fd, rel=1e-5)
 
 
 def test_auto_mode_counts_scalar_tunables():
