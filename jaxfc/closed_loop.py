@@ -92,6 +92,17 @@ class PitchClosedLoop(eqx.Module):
             y["filter"] = self.sensor_filter.init()
         return y
 
+    def flight_constants(self):
+        """The autopilot's per-flight constants (:meth:`AbstractController.flight_constants`)."""
+        return self.controller.flight_constants()
+
+    def with_flight_constants(self, constants) -> PitchClosedLoop:
+        if constants is None:
+            return self
+        return eqx.tree_at(
+            lambda lp: lp.controller, self, self.controller.with_flight_constants(constants)
+        )
+
     def at_sample(self, t: Scalar, y, meas: Float[Array, " 2"]):
         """The discrete part of a frame: the estimator's measurement update."""
         if self.estimator is None:

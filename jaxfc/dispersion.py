@@ -194,7 +194,9 @@ QUANTITIES: dict[str, Quantity] = {
     "actuator_frequency": Quantity(
         "actuator natural frequency", "rad/s", _set(lambda lp: lp.actuator.natural_frequency)
     ),
-    "actuator_damping": Quantity("actuator damping ratio", "-", _set(lambda lp: lp.actuator.damping)),
+    "actuator_damping": Quantity(
+        "actuator damping ratio", "-", _set(lambda lp: lp.actuator.damping)
+    ),
     "actuator_position_limit": Quantity(
         "deflection limit", "deg", _set(lambda lp: lp.actuator.position_limit, _DEG)
     ),

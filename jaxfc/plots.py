@@ -70,7 +70,13 @@ def comparison_figures(
             ax.plot(h["t"], fn(h), lw=0.9, label=name)
         if key == "tracking":
             first = next(iter(histories.values()))
-            ax.plot(np.asarray(first["t"]), np.degrees(np.asarray(first["command"])), "k--", lw=0.9, label="command")
+            ax.plot(
+                np.asarray(first["t"]),
+                np.degrees(np.asarray(first["command"])),
+                "k--",
+                lw=0.9,
+                label="command",
+            )
         ax.set_xlabel("Flight time (s)")
         ax.set_ylabel(label)
         ax.set_title(f"{title}: {label}" if title else label, fontsize=10)
@@ -105,13 +111,18 @@ def vehicle_figures(vehicle, out_dir: Path, t_final: float = 100.0) -> list[Path
             ax.axvspan(t_lo, t_hi, color=color, alpha=0.08)
     for ax in axes[1]:
         ax.set_xlabel("Flight time (s)")
-    fig.suptitle(f"{vehicle.name}: plant characteristics (shaded: transonic 35-45 s, high-Q 45-65 s)", fontsize=10)
+    fig.suptitle(
+        f"{vehicle.name}: plant characteristics (shaded: transonic 35-45 s, high-Q 45-65 s)",
+        fontsize=10,
+    )
     paths = [_save(fig, out_dir / "plant_characteristics.png")]
 
     fig = Figure(figsize=(10, 6.5))
     axes = fig.subplots(2, 2, sharex=True)
     tt = np.asarray(t)
-    axes[0, 0].plot(tt, np.asarray(jax.vmap(vehicle.gimballed_thrust)(t)) / 1e3, label="gimballed T_c")
+    axes[0, 0].plot(
+        tt, np.asarray(jax.vmap(vehicle.gimballed_thrust)(t)) / 1e3, label="gimballed T_c"
+    )
     axes[0, 0].plot(tt, np.asarray(jax.vmap(vehicle.fixed_thrust)(t)) / 1e3, label="fixed T_s")
     axes[0, 0].set_ylabel("Thrust (kN)")
     axes[0, 0].legend(fontsize=8)

@@ -80,6 +80,12 @@ class AbstractReferenceModel(eqx.Module):
     def size(self) -> int:
         """Number of reference-model states."""
 
+    @property
+    def time_varying(self) -> bool:
+        """Whether ``A_m`` may change over the flight (static). ``True`` unless a model
+        says otherwise: the safe answer for anything that caches ``A_m``."""
+        return True
+
     def init(self) -> Float[Array, " n"]:
         return jnp.zeros(self.size)
 
@@ -111,6 +117,10 @@ class SecondOrderReference(AbstractReferenceModel):
     @property
     def size(self) -> int:
         return 2
+
+    @property
+    def time_varying(self) -> bool:
+        return self.knots is not None
 
     def parameters(self, t: ArrayLike) -> tuple[Scalar, Scalar]:
         """``(omega_m(t), zeta_m(t))``."""
@@ -168,6 +178,10 @@ class IntegralReference(AbstractReferenceModel):
     @property
     def size(self) -> int:
         return 3
+
+    @property
+    def time_varying(self) -> bool:
+        return self.knots is not None
 
     def parameters(self, t: ArrayLike) -> tuple[Scalar, Scalar, Scalar]:
         """``(omega_m(t), zeta_m(t), p_m(t))``."""

@@ -133,7 +133,9 @@ def _figures(data: dict, meta: dict, folder: Path, fig_dir: Path) -> list[str]:
                 ax.plot(t, mid, color="tab:blue", lw=0.9, label="median")
                 ax.set_ylabel(ylabel, fontsize=8)
                 ax.grid(alpha=0.3)
-            axes[0, j].set_title(f"{label}: {ok.sum()} cases ({(~ok).sum()} diverged, not shown)", fontsize=9)
+            axes[0, j].set_title(
+                f"{label}: {ok.sum()} cases ({(~ok).sum()} diverged, not shown)", fontsize=9
+            )
             axes[-1, j].set_xlabel("Flight time (s)")
         axes[0, 0].legend(fontsize=7)
         fig.tight_layout()
@@ -303,7 +305,13 @@ def write_report(folder: str | Path) -> Path:
                     ],
                 ]
             )
-        rows.insert(0, ["diverged (% of cases)", *[f"{100 * np.mean(data[lab]['status'] != 'OK'):.1f}" for lab in labs]])
+        rows.insert(
+            0,
+            [
+                "diverged (% of cases)",
+                *[f"{100 * np.mean(data[lab]['status'] != 'OK'):.1f}" for lab in labs],
+            ],
+        )
         out.append(_md_table(["metric (mean / p99)", *labs], rows))
         ref = labs[0]
         prow = []

@@ -235,6 +235,9 @@ def simulate(
         return r.first(1)
     if batch:
         system = system.case_last()  # inside the solve a batch is laid out case-last
+    if hasattr(system, "flight_constants"):
+        # What stays the same all flight long (e.g. MRAC's P), computed once.
+        system = system.with_flight_constants(system.flight_constants())
     noise = system.sample_noise(key, num_frames)
     frames = jnp.arange(num_frames, dtype=jnp.result_type(float))
     y0 = system.init()
@@ -431,6 +434,7 @@ class BatchedSystem(eqx.Module):
     apply: Callable = eqx.field(static=True)
     size: int = eqx.field(static=True)
     case_axis: int = eqx.field(static=True, default=0)
+    constants: Any = None
 
     @classmethod
     def stacked(cls, loops: list) -> BatchedSystem:
@@ -452,14 +456,27 @@ class BatchedSystem(eqx.Module):
     def sample_period(self) -> float:
         return self.base.sample_period
 
+    def _case(self, p, constants):
+        case = self.apply(self.base, p)
+        return case if constants is None else case.with_flight_constants(constants)
+
     def _map(self, fn, *batched):
         # Parameters (and keys) are always case-first; states and outputs on case_axis.
         ax = self.case_axis
         return jax.vmap(
-            lambda p, *a: fn(self.apply(self.base, p), *a),
-            in_axes=(0,) + (ax,) * len(batched),
+            lambda p, c, *a: fn(self._case(p, c), *a),
+            in_axes=(0, 0) + (ax,) * len(batched),
             out_axes=ax,
-        )(self.params, *batched)
+        )(self.params, self.constants, *batched)
+
+    def flight_constants(self):
+        """Each case's per-flight constants, case-first (``None`` if a case has none)."""
+        if not hasattr(self.base, "flight_constants"):
+            return None
+        return jax.vmap(lambda p: self.apply(self.base, p).flight_constants())(self.params)
+
+    def with_flight_constants(self, constants) -> BatchedSystem:
+        return dataclasses.replace(self, constants=constants)
 
     def init(self):
         return self._map(lambda c: c.init())

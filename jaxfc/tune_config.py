@@ -205,8 +205,10 @@ def _check(cfg: TuneConfig, source: str) -> None:
             raise ConfigError(
                 f"{source}: objective.weights.{term}: unknown term; terms: {', '.join(TERMS)}"
             )
-    if not any(w > 0 for w in o.weights.values()) and o.margins is None and (
-        o.stability_guard is None
+    if (
+        not any(w > 0 for w in o.weights.values())
+        and o.margins is None
+        and (o.stability_guard is None)
     ):
         raise ConfigError(
             f"{source}: objective.weights = {o.weights}: give at least one positive weight"

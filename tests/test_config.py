@@ -117,7 +117,14 @@ def test_flexible_plant_and_its_perturbations_are_wired(tmp_path):
     from jaxfc.plants import FlexiblePitchPlant
 
     p = _write(tmp_path, BASE)
-    cfg = load_config(p, ["vehicle.plant=flexible", "perturbation.sensor_slope=-2.0", "perturbation.slosh_frequency=0.15"])
+    cfg = load_config(
+        p,
+        [
+            "vehicle.plant=flexible",
+            "perturbation.sensor_slope=-2.0",
+            "perturbation.slosh_frequency=0.15",
+        ],
+    )
     loop = build_closed_loop(cfg)
     assert isinstance(loop.plant, FlexiblePitchPlant)
     assert float(loop.plant.vehicle.bending.sensor_slope_factor) == -1.0

@@ -41,8 +41,18 @@ def test_the_ekf_attitude_estimate_tracks_the_rigid_attitude(runs):
 
 
 def test_estimator_settings_are_validated():
-    with pytest.raises(ConfigError, match=r"estimator.process_noise_si = \[0.1\]: the EKF on the flexible plant needs 6 entries"):
-        load_config(BASE, ["estimator.kind=ekf", "estimator.process_noise_si=[0.1]", "estimator.initial_std_si=[1,1,1,1,1,1]"])
+    with pytest.raises(
+        ConfigError,
+        match=r"estimator.process_noise_si = \[0.1\]: the EKF on the flexible plant needs 6 entries",
+    ):
+        load_config(
+            BASE,
+            [
+                "estimator.kind=ekf",
+                "estimator.process_noise_si=[0.1]",
+                "estimator.initial_std_si=[1,1,1,1,1,1]",
+            ],
+        )
 
 
 def test_the_ekf_flies_in_a_batched_study_chunk():

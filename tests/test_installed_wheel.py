@@ -44,7 +44,9 @@ def installed(tmp_path_factory):
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONHOME")}
     env["JAX_PLATFORMS"] = "cpu"
     env["PIP_DISABLE_PIP_VERSION_CHECK"] = "1"
-    _run([sys.executable, "-m", "pip", "wheel", ".", "--no-deps", "-w", str(tmp / "dist")], src, env)
+    _run(
+        [sys.executable, "-m", "pip", "wheel", ".", "--no-deps", "-w", str(tmp / "dist")], src, env
+    )
     (wheel,) = (tmp / "dist").glob("jaxfc-*.whl")
     venv = tmp / "venv"
     _run([sys.executable, "-m", "venv", "--system-site-packages", str(venv)], tmp, env)
@@ -57,7 +59,9 @@ def installed(tmp_path_factory):
 
 
 def _config_files(top: Path) -> dict[Path, bytes]:
-    return {p.relative_to(top): p.read_bytes() for p in top.glob("*/*") if p.suffix in (".toml", ".md")}
+    return {
+        p.relative_to(top): p.read_bytes() for p in top.glob("*/*") if p.suffix in (".toml", ".md")
+    }
 
 
 def test_the_venv_imports_the_installed_package_not_the_checkout(installed):

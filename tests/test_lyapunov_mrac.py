@@ -94,3 +94,31 @@ def test_tracking_error_converges_while_gains_stay_bounded():
     assert energy(15, 20) < energy(10, 15)
     gains = np.asarray(ys["c"]["gains"])
     assert np.all(np.isfinite(gains))
+
+
+def test_flight_constants_give_the_same_autopilot_to_the_bit():
+    """MRAC's per-flight Lyapunov matrix (solved once by ``simulate``) is the one it
+    solves at every evaluation without it: same derivative and command to the bit; a
+    scheduled reference model has no flight constant (its ``P(t)`` varies)."""
+    ref = IntegralReference(jnp.array(3.5), jnp.array(0.7), jnp.array(3.5), zero_lag=True)
+    gains = matching_gains(MU_ALPHA, MU_C, ref)
+    ctrl = MRAC(ref, QuadraticLaw(jnp.asarray(GAMMA_ALL)), jnp.eye(3), 0.6 * gains, True)
+    p = ctrl.flight_constants()
+    a_m, _ = ref.matrices(0.0)
+    np.testing.assert_allclose(a_m.T @ p + p @ a_m, -np.eye(3), atol=1e-5)
+    cached = ctrl.with_flight_constants(p)
+    state = jax.tree_util.tree_map(lambda x: x + 0.01, ctrl.init())
+    meas, u_c = jnp.array([0.02, -0.01]), jnp.array(0.03)
+    for t in (0.0, 37.5):
+        for a, b in zip(
+            jax.tree_util.tree_leaves(ctrl.derivative(t, state, meas, u_c)),
+            jax.tree_util.tree_leaves(cached.derivative(t, state, meas, u_c)),
+            strict=True,
+        ):
+            assert np.asarray(a).tobytes() == np.asarray(b).tobytes()
+        assert ctrl.command(t, state, meas, u_c) == cached.command(t, state, meas, u_c)
+    knots = jnp.array([0.0, 50.0, 100.0])
+    scheduled = IntegralReference(
+        jnp.array([3.5, 2.5, 3.5]), jnp.array(0.7), jnp.array(3.5), True, knots
+    )
+    assert MRAC(scheduled, ctrl.law, jnp.eye(3), gains, True).flight_constants() is None

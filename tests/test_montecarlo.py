@@ -338,7 +338,11 @@ def test_every_dispersable_quantity_changes_its_physical_field():
         value = 0.37 if q.unit == "-" else 12.5
         changed = jax.jit(lambda lp, v, q=q: q.apply(lp, v))(loop, value)
         leaves = jax.tree_util.tree_leaves(eqx.filter(changed, eqx.is_array))
-        diff = [i for i, (a, b) in enumerate(zip(base_leaves, leaves, strict=True)) if not np.array_equal(a, b)]
+        diff = [
+            i
+            for i, (a, b) in enumerate(zip(base_leaves, leaves, strict=True))
+            if not np.array_equal(a, b)
+        ]
         assert len(diff) >= 1, f"{name} changed nothing"
 
 

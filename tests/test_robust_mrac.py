@@ -28,7 +28,11 @@ def test_projection_keeps_the_gains_in_their_bound_where_the_quadratic_law_drift
 
 def test_dead_zone_over_projection_also_keeps_the_bound():
     norms, _ = _gain_norms(
-        ["controller.law=projection_dead_zone", "controller.theta_max=21.0", "controller.dead_zone_radius_deg=0.05"]
+        [
+            "controller.law=projection_dead_zone",
+            "controller.theta_max=21.0",
+            "controller.dead_zone_radius_deg=0.05",
+        ]
     )
     assert norms.max() <= 21.0 * (1 + 1e-5)
 
@@ -36,10 +40,19 @@ def test_dead_zone_over_projection_also_keeps_the_bound():
 @pytest.mark.parametrize(
     "overrides, match",
     [
-        (["controller.law=projection"], r"controller.law = 'projection' needs controller.theta_max"),
+        (
+            ["controller.law=projection"],
+            r"controller.law = 'projection' needs controller.theta_max",
+        ),
         (["controller.law=dead_zone"], r"needs controller.dead_zone_radius_deg"),
-        (["controller.law=barrier", "controller.barrier_f_max=1.0"], r"needs controller.barrier_error_weight"),
-        (["controller.law=projection", "controller.theta_max=5.0"], r"controller.theta_max = 5.0: the initial \(matched\) gains have norm"),
+        (
+            ["controller.law=barrier", "controller.barrier_f_max=1.0"],
+            r"needs controller.barrier_error_weight",
+        ),
+        (
+            ["controller.law=projection", "controller.theta_max=5.0"],
+            r"controller.theta_max = 5.0: the initial \(matched\) gains have norm",
+        ),
         (["controller.law=warp"], r"controller.law = 'warp'"),
     ],
 )

@@ -168,7 +168,9 @@ def test_cmaes_finds_a_toy_optimum_within_its_budget_a_generation_per_batch():
     def population(zs):
         p = np.asarray(zs["p"])
         batches.append(p.shape[0])
-        return np.sum((p - target) ** 2, axis=1) + 0.1 * np.sum(np.cos(3 * (p - target)) - 1, axis=1)
+        return np.sum((p - target) ** 2, axis=1) + 0.1 * np.sum(
+            np.cos(3 * (p - target)) - 1, axis=1
+        )
 
     z, trace = cmaes(population, {"p": jnp.zeros(3)}, evaluations=800, population=10, sigma=0.5)
     assert len(trace) <= 800 and set(batches) == {10}
@@ -214,7 +216,7 @@ def test_stability_guard_gradient_equals_its_central_difference_float64():
         # limited by it (the difference quotient's truncation error is ~1e-12 here).
         for name in ("omega", "zeta", "integral_pole"):
             h = 1e-4
-            fd = (float(value({**z, name: z[name] + h})) - float(value({**z, name: z[name] - h})))
+            fd = float(value({**z, name: z[name] + h})) - float(value({**z, name: z[name] - h}))
             fd /= 2 * h
             assert g[name].dtype == jnp.float64
             assert abs(float(g[name])) > 0
@@ -304,7 +306,10 @@ def test_a_population_batch_gives_each_candidate_its_result_bit_for_bit(small_pr
             ["optimizer.accept.max_tries=0"],
             r"optimizer\.accept\.max_tries = 0: Input should be greater than or equal to 1",
         ),
-        (["optimizer.starts=0"], r"optimizer\.starts = 0: Input should be greater than or equal to 1"),
+        (
+            ["optimizer.starts=0"],
+            r"optimizer\.starts = 0: Input should be greater than or equal to 1",
+        ),
         (
             ["optimizer.name=lbfgs", "optimizer.accept.max_increase=0.1"],
             r"optimizer\.accept = \{.*'max_increase': 0\.1.*\}: with optimizer\.name = 'lbfgs' the line search accepts the steps",
@@ -347,7 +352,10 @@ def test_a_population_batch_gives_each_candidate_its_result_bit_for_bit(small_pr
             r"objective\.stability_guard\.width_per_s = 0: Input should be greater than 0",
         ),
         (
-            ["objective.stability_guard.times_s=[1.0]", "objective.stability_guard.min_decay_rate_per_s=-1"],
+            [
+                "objective.stability_guard.times_s=[1.0]",
+                "objective.stability_guard.min_decay_rate_per_s=-1",
+            ],
             r"objective\.stability_guard\.min_decay_rate_per_s = -1: Input should be greater than or equal to 0",
         ),
     ],
@@ -368,7 +376,10 @@ def test_cmaes_on_a_single_tuned_number_is_refused(tmp_path):
     start, end = text.index("[tunables.gamma]"), text.index("[objective]")
     path = tmp_path / "one.toml"
     path.write_text(text[:start] + text[end:])
-    with pytest.raises(ConfigError, match=r"baseline\.method = 'cmaes': CMA-ES needs at least 2 tuned numbers; the tunables \['omega'\] have 1"):
+    with pytest.raises(
+        ConfigError,
+        match=r"baseline\.method = 'cmaes': CMA-ES needs at least 2 tuned numbers; the tunables \['omega'\] have 1",
+    ):
         load_tuning(path, ["baseline.method=cmaes"])
     load_tuning(path, ["baseline.method=nelder_mead"])  # the same file is fine otherwise
 

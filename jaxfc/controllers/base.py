@@ -44,3 +44,15 @@ class AbstractController(eqx.Module):
     ) -> dict[str, Array]:
         """Internal signals worth plotting (reference output, gains); none by default."""
         return {}
+
+    def flight_constants(self) -> PyTree[Array] | None:
+        """What the autopilot's equations need that is the same all flight long and costs
+        more than reading it (e.g. MRAC's Lyapunov matrix of a time-invariant reference
+        model): computed once per flight by :func:`jaxfc.simulate.simulate` and handed
+        back through :meth:`with_flight_constants`, instead of at every vector-field
+        evaluation. ``None`` (the default): nothing to compute."""
+        return None
+
+    def with_flight_constants(self, constants: PyTree[Array] | None) -> AbstractController:
+        """The autopilot using ``constants`` (from :meth:`flight_constants`)."""
+        return self

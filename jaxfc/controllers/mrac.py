@@ -120,6 +120,9 @@ class StateFeedbackMRAC(eqx.Module):
         initial_gains: ``Theta(t0)``, ``(p, m)``; also the design point ``Theta_0`` the
             barrier law measures deviations from.
         tracked: static; indices of ``x`` the reference model describes (``None``: all).
+        lyapunov: ``None``, or ``P`` already solved for a time-invariant reference model
+            (what :meth:`MRAC.flight_constants` computes once per flight); it must be
+            the solution for ``reference`` and ``q_weight``.
     """
 
     reference: AbstractReferenceModel
@@ -129,6 +132,7 @@ class StateFeedbackMRAC(eqx.Module):
     q_weight: Float[Array, "n n"]
     initial_gains: Float[Array, "p m"]
     tracked: tuple[int, ...] | None = eqx.field(static=True, default=None)
+    lyapunov: Float[Array, "n n"] | None = None
 
     def __check_init__(self):
         n, (rows, m) = self.reference.size, self.input_matrix.shape
@@ -144,6 +148,8 @@ class StateFeedbackMRAC(eqx.Module):
 
     def lyapunov_matrix(self, t: Scalar) -> Float[Array, "n n"]:
         """``P`` with ``A_m(t)^T P + P A_m(t) = -Q`` (eq. 2.21)."""
+        if self.lyapunov is not None:
+            return self.lyapunov
         a_m, _ = self.reference.matrices(t)
         return solve_lyapunov(a_m, self.q_weight)
 
@@ -199,6 +205,9 @@ class MRAC(AbstractController):
         integral_action: static; ``True`` for the adaptive PID.
         saturation_avoidance: ``None`` or the
             :class:`~jaxfc.adaptation.PositiveMuModification` (one channel).
+        lyapunov: ``None``, or ``P`` of a time-invariant reference model as
+            :meth:`flight_constants` solves it (set by :func:`jaxfc.simulate.simulate`
+            for the flight; see :meth:`AbstractController.flight_constants`).
     """
 
     reference: AbstractReferenceModel
@@ -207,6 +216,20 @@ class MRAC(AbstractController):
     initial_gains: Float[Array, "p 1"]
     integral_action: bool = eqx.field(static=True)
     saturation_avoidance: PositiveMuModification | None = None
+    lyapunov: Float[Array, "n n"] | None = None
+
+    def flight_constants(self) -> Float[Array, "n n"] | None:
+        """``P`` of a time-invariant reference model, solved once for the flight (the
+        9x9 Kronecker solve of the PID's Lyapunov equation is otherwise repeated at
+        every vector-field evaluation); ``None`` for a scheduled model, whose ``P(t)``
+        is solved where it is used."""
+        if self.reference.time_varying:
+            return None
+        a_m, _ = self.reference.matrices(jnp.zeros(()))
+        return solve_lyapunov(a_m, self.q_weight)
+
+    def with_flight_constants(self, constants) -> MRAC:
+        return eqx.tree_at(lambda m: m.lyapunov, self, constants, is_leaf=lambda x: x is None)
 
     def core(self) -> StateFeedbackMRAC:
         """The generic MRAC on the (integral-augmented) measurement."""
@@ -221,6 +244,7 @@ class MRAC(AbstractController):
             self.input_direction(),
             self.q_weight,
             self.initial_gains,
+            lyapunov=self.lyapunov,
         )
 
     def init(self):

@@ -107,6 +107,12 @@ class SurrogateLoop(eqx.Module):
     def init(self):
         return {**self.loop.init(), "tuning": jnp.zeros(len(SURROGATE_INTEGRALS))}
 
+    def flight_constants(self):
+        return self.loop.flight_constants()
+
+    def with_flight_constants(self, constants) -> SurrogateLoop:
+        return eqx.tree_at(lambda s: s.loop, self, self.loop.with_flight_constants(constants))
+
     def at_sample(self, t, y, meas):
         return self.loop.at_sample(t, y, meas)
 

@@ -304,9 +304,7 @@ class TuningProblem:
         # not fused into (and rounded with) whatever consumes them.
         tuned = [
             jax.lax.optimization_barrier(
-                self._set_leaves(
-                    self.space.apply(loop, jax.tree_util.tree_map(lambda x: x[p], zs))
-                )
+                self._set_leaves(self.space.apply(loop, jax.tree_util.tree_map(lambda x: x[p], zs)))
             )
             for p in range(size)
         ]
@@ -379,10 +377,7 @@ class TuningProblem:
 
     def _population_crossings(self, zs, size: int):
         return jnp.stack(
-            [
-                self.crossings(jax.tree_util.tree_map(lambda x, p=p: x[p], zs))
-                for p in range(size)
-            ]
+            [self.crossings(jax.tree_util.tree_map(lambda x, p=p: x[p], zs)) for p in range(size)]
         )
 
     @staticmethod

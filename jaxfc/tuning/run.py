@@ -269,9 +269,9 @@ def _run_gradient(cfg: TuneConfig, problem: TuningProblem, z0, callback):
         o.lr_decay,
         o.patience,
         o.min_improvement,
-        callback=lambda entries: callback(min(entries, key=lambda e: e["value"]))
-        if entries
-        else None,
+        callback=lambda entries: (
+            callback(min(entries, key=lambda e: e["value"])) if entries else None
+        ),
         accept=accept,
     )
     steps = max(len(h) for h in histories)
