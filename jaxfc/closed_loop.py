@@ -96,11 +96,15 @@ class PitchClosedLoop(eqx.Module):
         """The autopilot's per-flight constants (:meth:`AbstractController.flight_constants`)."""
         return self.controller.flight_constants()
 
-    def with_flight_constants(self, constants) -> PitchClosedLoop:
+    def frame_constants(self, t: Scalar):
+        """The autopilot's per-frame constants (:meth:`AbstractController.frame_constants`)."""
+        return self.controller.frame_constants(t)
+
+    def with_constants(self, constants) -> PitchClosedLoop:
         if constants is None:
             return self
         return eqx.tree_at(
-            lambda lp: lp.controller, self, self.controller.with_flight_constants(constants)
+            lambda lp: lp.controller, self, self.controller.with_constants(constants)
         )
 
     def at_sample(self, t: Scalar, y, meas: Float[Array, " 2"]):

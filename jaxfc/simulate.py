@@ -237,14 +237,13 @@ def simulate(
         system = system.case_last()  # inside the solve a batch is laid out case-last
     if hasattr(system, "flight_constants"):
         # What stays the same all flight long (e.g. MRAC's P), computed once.
-        system = system.with_flight_constants(system.flight_constants())
+        system = system.with_constants(system.flight_constants())
     noise = system.sample_noise(key, num_frames)
     frames = jnp.arange(num_frames, dtype=jnp.result_type(float))
     y0 = system.init()
     # Each frame is solved over its own time, 0 to frame (static), from the frame's start
     # time ``args[0]``: with traced end points diffrax checks their order at run time, by
     # a host callback, which is a call XLA's CPU backend cannot compile into the loop.
-    term = diffrax.ODETerm(lambda t, y, args: system.vector_field(args[0] + t, y, args[1]))
     ode_solver = SOLVERS[solver]()
 
     def peak_fn(t, y, args):
@@ -260,8 +259,14 @@ def simulate(
         y, peaks, status, fail_time = carry
         k, frame_noise = inputs
         t0 = k * frame
-        meas = system.measure(t0, y, frame_noise)
-        y = system.at_sample(t0, y, meas)
+        if hasattr(system, "frame_constants"):
+            # What varies slowly (e.g. a scheduled MRAC's P(t)): solved once per frame.
+            frozen = system.with_constants(system.frame_constants(t0))
+        else:
+            frozen = system
+        meas = frozen.measure(t0, y, frame_noise)
+        y = frozen.at_sample(t0, y, meas)
+        term = diffrax.ODETerm(lambda t, y, args: frozen.vector_field(args[0] + t, y, args[1]))
         if gradient is None:
             sol = diffrax.diffeqsolve(
                 term,
@@ -280,7 +285,7 @@ def simulate(
             step_peaks = sol.solver_state[1]
         else:
             y_end, step_peaks = _stepped_frame(term, ode_solver, y, (t0, meas), frame, dt, steps)
-        new_status = system.status(t0 + frame, y_end)
+        new_status = frozen.status(t0 + frame, y_end)
         ok = status == 0
         failing = ok & (new_status != 0)
         keep = ok & ~failing
@@ -291,7 +296,7 @@ def simulate(
         fail_time = jnp.where(failing, t0 + frame, fail_time)
         out = None
         if save_history:
-            out = system.record(t0, y, meas)
+            out = frozen.record(t0, y, meas)
             out["t"] = t0 * jnp.ones(())
         return (y_next, peaks, status, fail_time), out
 
@@ -458,7 +463,7 @@ class BatchedSystem(eqx.Module):
 
     def _case(self, p, constants):
         case = self.apply(self.base, p)
-        return case if constants is None else case.with_flight_constants(constants)
+        return case if constants is None else case.with_constants(constants)
 
     def _map(self, fn, *batched):
         # Parameters (and keys) are always case-first; states and outputs on case_axis.
@@ -475,7 +480,18 @@ class BatchedSystem(eqx.Module):
             return None
         return jax.vmap(lambda p: self.apply(self.base, p).flight_constants())(self.params)
 
-    def with_flight_constants(self, constants) -> BatchedSystem:
+    def frame_constants(self, t):
+        """Each case's per-frame constants at ``t``, case-first (``None`` if none)."""
+        if not hasattr(self.base, "frame_constants"):
+            return None
+        return jax.vmap(lambda p, c: self._case(p, c).frame_constants(t))(
+            self.params, self.constants
+        )
+
+    def with_constants(self, constants) -> BatchedSystem:
+        """The batch with each case's constants (flight or frame) replaced."""
+        if constants is None:
+            return self
         return dataclasses.replace(self, constants=constants)
 
     def init(self):

@@ -106,7 +106,7 @@ def test_flight_constants_give_the_same_autopilot_to_the_bit():
     p = ctrl.flight_constants()
     a_m, _ = ref.matrices(0.0)
     np.testing.assert_allclose(a_m.T @ p + p @ a_m, -np.eye(3), atol=1e-5)
-    cached = ctrl.with_flight_constants(p)
+    cached = ctrl.with_constants(p)
     state = jax.tree_util.tree_map(lambda x: x + 0.01, ctrl.init())
     meas, u_c = jnp.array([0.02, -0.01]), jnp.array(0.03)
     for t in (0.0, 37.5):
@@ -117,8 +117,28 @@ def test_flight_constants_give_the_same_autopilot_to_the_bit():
         ):
             assert np.asarray(a).tobytes() == np.asarray(b).tobytes()
         assert ctrl.command(t, state, meas, u_c) == cached.command(t, state, meas, u_c)
+    assert ctrl.frame_constants(10.0) is None  # a flight constant, not a frame one
+
+
+def test_a_scheduled_model_holds_its_lyapunov_matrix_over_a_frame():
+    """A scheduled reference model has no flight constant; its frame constant at ``t`` is
+    ``P(t)``, and the autopilot holding it is, at ``t``, the one solving ``P(t)``."""
     knots = jnp.array([0.0, 50.0, 100.0])
-    scheduled = IntegralReference(
-        jnp.array([3.5, 2.5, 3.5]), jnp.array(0.7), jnp.array(3.5), True, knots
-    )
-    assert MRAC(scheduled, ctrl.law, jnp.eye(3), gains, True).flight_constants() is None
+    ref = IntegralReference(jnp.array([3.5, 2.5, 3.5]), jnp.array(0.7), jnp.array(3.5), True, knots)
+    gains = matching_gains(MU_ALPHA, MU_C, ref)
+    ctrl = MRAC(ref, QuadraticLaw(jnp.asarray(GAMMA_ALL)), jnp.eye(3), gains, True)
+    assert ctrl.flight_constants() is None
+    state = jax.tree_util.tree_map(lambda x: x + 0.01, ctrl.init())
+    meas, u_c = jnp.array([0.02, -0.01]), jnp.array(0.03)
+    for t in (0.0, 25.0, 50.0):
+        held = ctrl.with_constants(ctrl.frame_constants(t))
+        a_m, _ = ref.matrices(t)
+        p = np.asarray(held.lyapunov_matrix(t + 0.01))  # held, not re-solved, over the frame
+        np.testing.assert_allclose(a_m.T @ p + p @ a_m, -np.eye(3), atol=1e-5)
+        for a, b in zip(
+            jax.tree_util.tree_leaves(ctrl.derivative(t, state, meas, u_c)),
+            jax.tree_util.tree_leaves(held.derivative(t, state, meas, u_c)),
+            strict=True,
+        ):
+            assert np.asarray(a).tobytes() == np.asarray(b).tobytes()
+    assert not np.allclose(ctrl.frame_constants(0.0), ctrl.frame_constants(25.0))

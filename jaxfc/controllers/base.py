@@ -49,10 +49,18 @@ class AbstractController(eqx.Module):
         """What the autopilot's equations need that is the same all flight long and costs
         more than reading it (e.g. MRAC's Lyapunov matrix of a time-invariant reference
         model): computed once per flight by :func:`jaxfc.simulate.simulate` and handed
-        back through :meth:`with_flight_constants`, instead of at every vector-field
+        back through :meth:`with_constants`, instead of at every vector-field
         evaluation. ``None`` (the default): nothing to compute."""
         return None
 
-    def with_flight_constants(self, constants: PyTree[Array] | None) -> AbstractController:
-        """The autopilot using ``constants`` (from :meth:`flight_constants`)."""
+    def frame_constants(self, t: Scalar) -> PyTree[Array] | None:
+        """Likewise for what varies slowly over the flight (e.g. MRAC's Lyapunov matrix
+        of a scheduled reference model): computed at the start ``t`` of every autopilot
+        frame and held over the frame, as the flight computer that samples the autopilot
+        would. ``None`` (the default): nothing to compute."""
+        return None
+
+    def with_constants(self, constants: PyTree[Array] | None) -> AbstractController:
+        """The autopilot using ``constants`` (from :meth:`flight_constants` or
+        :meth:`frame_constants`)."""
         return self

@@ -121,8 +121,8 @@ class StateFeedbackMRAC(eqx.Module):
             barrier law measures deviations from.
         tracked: static; indices of ``x`` the reference model describes (``None``: all).
         lyapunov: ``None``, or ``P`` already solved for a time-invariant reference model
-            (what :meth:`MRAC.flight_constants` computes once per flight); it must be
-            the solution for ``reference`` and ``q_weight``.
+            (what :meth:`MRAC.flight_constants` computes once per flight) or held over
+            a frame; it must be the solution for ``reference`` and ``q_weight``.
     """
 
     reference: AbstractReferenceModel
@@ -205,9 +205,10 @@ class MRAC(AbstractController):
         integral_action: static; ``True`` for the adaptive PID.
         saturation_avoidance: ``None`` or the
             :class:`~jaxfc.adaptation.PositiveMuModification` (one channel).
-        lyapunov: ``None``, or ``P`` of a time-invariant reference model as
-            :meth:`flight_constants` solves it (set by :func:`jaxfc.simulate.simulate`
-            for the flight; see :meth:`AbstractController.flight_constants`).
+        lyapunov: ``None`` (``P`` solved where it is used), or ``P`` as
+            :meth:`flight_constants` (time-invariant model) or :meth:`frame_constants`
+            (scheduled model) solve it, set by :func:`jaxfc.simulate.simulate` for the
+            flight or the frame (see :meth:`AbstractController.flight_constants`).
     """
 
     reference: AbstractReferenceModel
@@ -221,14 +222,24 @@ class MRAC(AbstractController):
     def flight_constants(self) -> Float[Array, "n n"] | None:
         """``P`` of a time-invariant reference model, solved once for the flight (the
         9x9 Kronecker solve of the PID's Lyapunov equation is otherwise repeated at
-        every vector-field evaluation); ``None`` for a scheduled model, whose ``P(t)``
-        is solved where it is used."""
+        every vector-field evaluation); ``None`` for a scheduled model."""
         if self.reference.time_varying:
             return None
         a_m, _ = self.reference.matrices(jnp.zeros(()))
         return solve_lyapunov(a_m, self.q_weight)
 
-    def with_flight_constants(self, constants) -> MRAC:
+    def frame_constants(self, t: Scalar) -> Float[Array, "n n"] | None:
+        """``P(t)`` of a scheduled reference model at the frame's start ``t``, held over
+        the frame (the schedule's knots are seconds apart, a frame is milliseconds);
+        ``None`` for a time-invariant model, whose ``P`` is a flight constant."""
+        if not self.reference.time_varying:
+            return None
+        a_m, _ = self.reference.matrices(t)
+        return solve_lyapunov(a_m, self.q_weight)
+
+    def with_constants(self, constants) -> MRAC:
+        if constants is None:
+            return self
         return eqx.tree_at(lambda m: m.lyapunov, self, constants, is_leaf=lambda x: x is None)
 
     def core(self) -> StateFeedbackMRAC:

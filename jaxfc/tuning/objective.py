@@ -110,8 +110,11 @@ class SurrogateLoop(eqx.Module):
     def flight_constants(self):
         return self.loop.flight_constants()
 
-    def with_flight_constants(self, constants) -> SurrogateLoop:
-        return eqx.tree_at(lambda s: s.loop, self, self.loop.with_flight_constants(constants))
+    def frame_constants(self, t):
+        return self.loop.frame_constants(t)
+
+    def with_constants(self, constants) -> SurrogateLoop:
+        return eqx.tree_at(lambda s: s.loop, self, self.loop.with_constants(constants))
 
     def at_sample(self, t, y, meas):
         return self.loop.at_sample(t, y, meas)

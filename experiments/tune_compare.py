@@ -1,0 +1,420 @@
+"""Gradient tuning against CMA-ES, Nelder-Mead and random search, each given the same
+wall-time budget on the same problem, machine and compiled simulator.
+
+    python experiments/tune_compare.py [--problems a,b,c] [--budget-s 120]
+        [--methods gradient,cmaes,nelder_mead,random_search] [--out DIR] [--t-final S]
+        [--train-cases N] [--validation-cases N]
+
+Problems (all on the default study's flexible vehicle, command, shears and gust, over its
+dispersions; configs/tuning/):
+
+* ``a``: ``flexible_adaptive_pd.toml``, the 5-tunable adaptive PD (omega_m, zeta_m, Gamma
+  per gain), validated here on 256 cases;
+* ``b``: ``flexible_schedule.toml``, the chapter-3 dead-zone autopilot with 24 tunables
+  (omega_m(t), zeta_m(t) at 9 knots, Gamma per gain, projection bound, dead-zone width);
+* ``c``: ``flexible_schedule_cvar.toml``, problem (b) with the CVaR at alpha = 0.9.
+
+Methods, all on the problem's smooth training objective from the same start:
+
+* ``gradient``: the problem's optimiser (Adam) with backtracking step acceptance (a step
+  that raises the objective by more than 10 % is retried at half length), the gradient
+  mode ``jaxfc tune`` picks for the problem's size (forward mode for 5 tunables,
+  block-rematerialised reverse mode for 24);
+* ``cmaes``: pycma, pycma's default population ``4 + floor(3 ln N)``, sigma 0.3 in the
+  unconstrained parameters, each generation flown as one batch (candidates x cases);
+* ``nelder_mead``: SciPy's simplex, initial step 0.3;
+* ``random_search``: Gaussian steps of 0.3 around the start.
+
+How it is timed. Every program (gradient, single and population objective, validation) is
+compiled before any method starts, and its compile time recorded; each method's clock
+then runs from its first evaluation until the budget is spent (the evaluation in flight
+finishes). The load average is recorded before and after each method. Each time a method
+improves its best training objective, the time, the case evaluations so far and the
+candidate are recorded; afterwards those candidates (at most 40 per method, spread over
+the run, always the last) are scored on the validation cases, exactly (no smoothing):
+the "validation objective" of a method at time t is that of its best training candidate
+at t, so no method selects on validation cases.
+
+Writes ``experiments/results/tune_compare/<problem>/``: ``table.md`` / ``table.csv`` (per
+method: best validation objective, wall time and case evaluations to reach it, diverged
+validation cases, evaluations in the budget, compile time of its programs),
+``trace.csv`` (every validated point), ``validation_vs_time.png``,
+``validation_vs_cases.png``, ``tuned_<method>.toml`` (each method's best, a run config
+that ``jaxfc run`` flies unchanged) with ``study_<method>.toml`` (its validation study for
+``jaxfc mc``), and ``compare.json`` with everything, including the load averages; prints
+the tables.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import tomli_w
+from jax.flatten_util import ravel_pytree
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from jaxfc.studies import write_table  # noqa: E402
+from jaxfc.tune_config import load_tuning  # noqa: E402
+from jaxfc.tuning.optimise import (  # noqa: E402
+    Acceptance,
+    cmaes,
+    nelder_mead,
+    optimise,
+    random_search,
+)
+from jaxfc.tuning.run import _portable, _study_toml, build_problem, tuned_config  # noqa: E402
+
+PROBLEMS = {
+    "a": "flexible_adaptive_pd.toml",
+    "b": "flexible_schedule.toml",
+    "c": "flexible_schedule_cvar.toml",
+}
+METHODS = ("gradient", "cmaes", "nelder_mead", "random_search")
+STEP = 0.3  # initial step / sigma of the derivative-free methods, unconstrained units
+ACCEPT = Acceptance(max_increase=0.1, shrink=0.5, max_tries=4)
+MAX_VALIDATED = 40
+COLUMNS = {
+    "method": "Method",
+    "validation_objective": "Best validation objective",
+    "time_to_best_s": "Wall time to it (s)",
+    "cases_to_best": "Case evaluations to it",
+    "diverged_validation_cases": "Diverged validation cases",
+    "evaluations": "Objective evaluations in budget",
+    "case_evaluations": "Case evaluations in budget",
+    "compile_s": "Compile (s)",
+    "load_average": "Load average (1 min, before/after)",
+}
+
+
+class _Spent(Exception):
+    """The method's wall-time budget is spent."""
+
+
+class _Recorder:
+    """Wraps a method's objective: records each new best training value with its time,
+    case evaluations and candidate, and stops the method once the budget is spent."""
+
+    def __init__(self, problem, budget_s: float):
+        self.problem, self.budget_s = problem, budget_s
+        self.points: list[dict] = []
+        self.best = np.inf
+        self.evaluations = 0
+        self.t0 = time.perf_counter()
+        self.cases0 = problem.case_evaluations
+
+    def elapsed(self) -> float:
+        return time.perf_counter() - self.t0
+
+    def record(self, values, candidates) -> None:
+        t, cases = self.elapsed(), self.problem.case_evaluations - self.cases0
+        for v, z in zip(values, candidates, strict=True):
+            self.evaluations += 1
+            v = float(v)
+            if np.isfinite(v) and v < self.best:
+                self.best = v
+                self.points.append({"t": t, "cases": cases, "train": v, "z": z})
+        if t >= self.budget_s:
+            raise _Spent
+
+    def single(self, fn):
+        def wrapped(z):
+            v = fn(z)
+            self.record([v], [z])
+            return v
+
+        return wrapped
+
+
+def _row_of(zs, i):
+    return jax.tree_util.tree_map(lambda x: x[i], zs)
+
+
+def _run_method(method: str, problem, z0, budget_s: float, cfg) -> _Recorder:
+    rec = _Recorder(problem, budget_s)
+    try:
+        if method == "gradient":
+
+            def value_and_grad(z):
+                out = problem.value_and_grad(z)
+                rec.record([out[0][0]], [z])
+                return out
+
+            o = cfg.optimizer
+            optimise(value_and_grad, z0, 10**9, o.name, o.learning_rate, o.lr_decay, accept=ACCEPT)
+        elif method == "cmaes":
+            size = ravel_pytree(z0)[0].size
+            population = 4 + int(np.floor(3 * np.log(size)))
+
+            def population_values(zs):
+                values = problem.smooth_values(zs)
+                rec.record(values, [_row_of(zs, i) for i in range(len(values))])
+                return values
+
+            cmaes(population_values, z0, 10**9, population, STEP, seed=0)
+        elif method == "nelder_mead":
+            nelder_mead(rec.single(problem.smooth_value), z0, 10**9, STEP)
+        elif method == "random_search":
+            # Enough points for any budget: one evaluation takes far longer than a draw.
+            n = int(budget_s * 200) + 1
+            random_search(rec.single(problem.smooth_value), z0, n, jax.random.key(0), STEP)
+        else:
+            raise ValueError(f"method {method!r} unknown; methods: {', '.join(METHODS)}")
+    except _Spent:
+        pass
+    return rec
+
+
+def _timed(fn) -> float:
+    """Compile time of ``fn``: its first call minus its second."""
+    t0 = time.perf_counter()
+    jax.block_until_ready(fn())
+    first = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    jax.block_until_ready(fn())
+    return max(first - (time.perf_counter() - t0), 0.0)
+
+
+def _thin(points: list[dict], keep: int) -> list[dict]:
+    """At most ``keep`` of the improvement points, spread over the run, the last kept."""
+    if len(points) <= keep:
+        return points
+    idx = np.unique(np.round(np.linspace(0, len(points) - 1, keep)).astype(int))
+    return [points[i] for i in idx]
+
+
+def compare(problem_key: str, args) -> dict:
+    path = ROOT / "configs" / "tuning" / PROBLEMS[problem_key]
+    overrides = [f"validation.cases={args.validation_cases}"]
+    if args.train_cases:
+        overrides.append(f"train.cases={args.train_cases}")
+    if args.t_final:
+        overrides.append(f"tuning.t_final_s={args.t_final}")
+    cfg, base, study = load_tuning(path, overrides)
+    problem, validation = build_problem(cfg, base, study)
+    flat, unravel = ravel_pytree(problem.space.initial(problem.loop))
+    z0 = unravel(flat)  # strongly typed, as every later iterate is
+    size = int(flat.size)
+    population = 4 + int(np.floor(3 * np.log(size)))
+    zs0 = jax.tree_util.tree_map(lambda x: jnp.stack([x] * population), z0)
+    print(f"problem {problem_key}: {size} tunables, mode {problem.gradient_mode}", file=sys.stderr)
+
+    # One program scores a candidate (Nelder-Mead, random search and every validation),
+    # one a CMA-ES generation, one takes the gradient.
+    compile_s = {
+        "objective": _timed(lambda: problem.smooth_value(z0)),
+        "population": _timed(lambda: problem.smooth_values(zs0)),
+        "gradient": _timed(lambda: problem.value_and_grad(z0)[1]),
+    }
+    programs = {
+        "gradient": "gradient",
+        "cmaes": "population",
+        "nelder_mead": "objective",
+        "random_search": "objective",
+    }
+    start = problem.evaluate(z0, validation)
+    results = {}
+    for method in args.methods:
+        load_before = os.getloadavg()[0]
+        rec = _run_method(method, problem, z0, args.budget_s, cfg)
+        load_after = os.getloadavg()[0]
+        print(
+            f"  {method}: {rec.evaluations} evaluations in {rec.elapsed():.0f} s, "
+            f"best train {rec.best:.4g}",
+            file=sys.stderr,
+        )
+        validated = []
+        for p in _thin(rec.points, MAX_VALIDATED):
+            e = problem.evaluate(p["z"], validation)
+            validated.append(
+                {
+                    "t": p["t"],
+                    "cases": p["cases"],
+                    "train": p["train"],
+                    "validation": e["exact"],
+                    "diverged": int(round(e["diverged"] * validation.size)),
+                    "z": p["z"],
+                }
+            )
+        results[method] = {
+            "points": validated,
+            "evaluations": rec.evaluations,
+            "case_evaluations": problem.case_evaluations - rec.cases0,
+            "seconds": rec.elapsed(),
+            "compile_s": compile_s[programs[method]],
+            "load_average": [load_before, load_after],
+        }
+    return {
+        "problem": problem_key,
+        "config": PROBLEMS[problem_key],
+        "tunables": size,
+        "gradient_mode": problem.gradient_mode,
+        "train_cases": problem.train.size,
+        "validation_cases": validation.size,
+        "budget_s": args.budget_s,
+        "compile_s": compile_s,
+        "start": {
+            "validation": start["exact"],
+            "diverged": int(round(start["diverged"] * validation.size)),
+        },
+        "methods": results,
+        "_cfg": (cfg, base, study, problem.space),
+    }
+
+
+def _best(points: list[dict]) -> dict:
+    return points[-1]  # the last improvement on training is the method's final choice
+
+
+def _time_to(points: list[dict], target: float):
+    """First (time, cases) at which the validation objective is <= ``target``."""
+    for p in points:
+        if p["validation"] <= target * (1 + 1e-9):
+            return p["t"], p["cases"]
+    return None, None
+
+
+def summarise(result: dict) -> tuple[list[dict], dict]:
+    rows, methods = [], result["methods"]
+    for method, r in methods.items():
+        best = _best(r["points"])
+        t_best, c_best = _time_to(r["points"], best["validation"])
+        rows.append(
+            {
+                "method": method.replace("_", "-"),
+                "validation_objective": best["validation"],
+                "time_to_best_s": t_best,
+                "cases_to_best": c_best,
+                "diverged_validation_cases": best["diverged"],
+                "evaluations": r["evaluations"],
+                "case_evaluations": r["case_evaluations"],
+                "compile_s": r["compile_s"],
+                "load_average": "/".join(f"{x:.1f}" for x in r["load_average"]),
+            }
+        )
+    verdict = {}
+    if "gradient" in methods and "cmaes" in methods:
+        cma = _best(methods["cmaes"]["points"])
+        t_cma, _ = _time_to(methods["cmaes"]["points"], cma["validation"])
+        t_grad, c_grad = _time_to(methods["gradient"]["points"], cma["validation"])
+        verdict["cmaes_best_validation"] = cma["validation"]
+        verdict["cmaes_time_to_best_s"] = t_cma
+        verdict["gradient_time_to_cmaes_best_s"] = t_grad
+        verdict["gradient_cases_to_cmaes_best"] = c_grad
+        verdict["time_ratio_gradient_to_cmaes"] = (
+            None if t_grad is None or not t_cma else t_grad / t_cma
+        )
+    free = [m for m in methods if m != "gradient"]
+    if "gradient" in methods and free:
+        best_free = min(free, key=lambda m: _best(methods[m]["points"])["validation"])
+        b = _best(methods[best_free]["points"])
+        t_free, _ = _time_to(methods[best_free]["points"], b["validation"])
+        t_grad, _ = _time_to(methods["gradient"]["points"], b["validation"])
+        verdict["best_derivative_free"] = best_free
+        verdict["best_derivative_free_validation"] = b["validation"]
+        verdict["best_derivative_free_time_s"] = t_free
+        verdict["gradient_time_to_it_s"] = t_grad
+    return rows, verdict
+
+
+def _figures(result: dict, folder: Path) -> None:
+    from matplotlib.figure import Figure
+
+    for axis, label, name in (
+        ("t", "wall-clock time (s)", "validation_vs_time.png"),
+        ("cases", "case evaluations", "validation_vs_cases.png"),
+    ):
+        fig = Figure(figsize=(7, 4.2))
+        ax = fig.add_subplot()
+        for method, r in result["methods"].items():
+            xs = [max(p[axis], 1e-3) for p in r["points"]]
+            ys = [p["validation"] for p in r["points"]]
+            end = r["seconds"] if axis == "t" else r["case_evaluations"]
+            ax.step(xs + [end], ys + ys[-1:], where="post", label=method.replace("_", "-"))
+        ax.axhline(result["start"]["validation"], color="0.6", lw=0.8, ls="--", label="start")
+        ax.set_xscale("log")
+        ax.set_xlabel(label)
+        ax.set_ylabel(f"validation objective ({result['validation_cases']} cases)")
+        ax.set_title(
+            f"problem ({result['problem']}): {result['tunables']} tunables, "
+            f"{result['train_cases']} training cases, {result['budget_s']:.0f} s each"
+        )
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend()
+        fig.tight_layout()
+        fig.savefig(folder / name, dpi=120)
+
+
+def write(result: dict, out: Path) -> dict:
+    cfg, base, study, space = result.pop("_cfg")
+    folder = out / result["problem"]
+    folder.mkdir(parents=True, exist_ok=True)
+    rows, verdict = summarise(result)
+    write_table(rows, COLUMNS, folder / "table.md", folder / "table.csv")
+    trace = []
+    for method, r in result["methods"].items():
+        best = _best(r["points"])
+        name = f"{cfg.tuning.name}-{method}"
+        tuned = tuned_config(base, space, best["z"], name)
+        (folder / f"tuned_{method}.toml").write_text(tomli_w.dumps(_portable(tuned.to_dict())))
+        s = _study_toml(cfg, study)
+        s["study"]["name"] = f"{name}-validation"
+        s["study"]["base"] = f"tuned_{method}.toml"
+        (folder / f"study_{method}.toml").write_text(tomli_w.dumps(s))
+        for p in r["points"]:
+            trace.append({"method": method, **{k: p[k] for k in p if k != "z"}})
+            p["config_values"] = space.config_values(p.pop("z"))
+    with open(folder / "trace.csv", "w") as f:
+        f.write("method,t_s,case_evaluations,train_smooth,validation,diverged\n")
+        for t in trace:
+            f.write(
+                f"{t['method']},{t['t']:.3f},{t['cases']},{t['train']:.6g},"
+                f"{t['validation']:.6g},{t['diverged']}\n"
+            )
+    _figures(result, folder)
+    result["verdict"] = verdict
+    result["devices"] = [str(d) for d in jax.devices()]
+    result["cpus"] = os.cpu_count()
+    (folder / "compare.json").write_text(json.dumps(result, indent=2, default=float))
+    print(f"\n## problem ({result['problem']})\n")
+    print((folder / "table.md").read_text())
+    print(json.dumps(verdict, indent=2))
+    return verdict
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--problems", default="a,b,c")
+    p.add_argument("--methods", default=",".join(METHODS))
+    p.add_argument("--budget-s", type=float, default=120.0)
+    p.add_argument("--out", default=str(ROOT / "experiments" / "results" / "tune_compare"))
+    p.add_argument("--t-final", type=float, default=None, help="shorter horizon (s)")
+    p.add_argument("--train-cases", type=int, default=None)
+    p.add_argument("--validation-cases", type=int, default=256)
+    a = p.parse_args()
+    a.methods = [m for m in a.methods.split(",") if m]
+    for m in a.methods:
+        if m not in METHODS:
+            p.error(f"--methods: {m!r} unknown; methods: {', '.join(METHODS)}")
+    problems = [k for k in a.problems.split(",") if k]
+    for k in problems:
+        if k not in PROBLEMS:
+            p.error(f"--problems: {k!r} unknown; problems: {', '.join(PROBLEMS)}")
+    if not a.budget_s > 0:
+        p.error(f"--budget-s = {a.budget_s}: must be > 0")
+    out = Path(a.out)
+    for k in problems:
+        write(compare(k, a), out)
+
+
+if __name__ == "__main__":
+    main()
