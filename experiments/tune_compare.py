@@ -16,8 +16,9 @@ dispersions; configs/tuning/):
 
 Methods, all on the problem's smooth training objective from the same start:
 
-* ``gradient``: the problem's optimiser (Adam) with backtracking step acceptance (a step
-  that raises the objective by more than 10 % is retried at half length), the gradient
+* ``gradient``: the problem's optimiser (Adam, learning rate 0.2 on (a), 0.1 on (b) and
+  (c)) with backtracking step acceptance (a step that raises the objective by more than
+  10 % is retried at half length) and no early stop, the gradient
   mode ``jaxfc tune`` picks for the problem's size (forward mode for 5 tunables,
   block-rematerialised reverse mode for 24);
 * ``cmaes``: pycma, pycma's default population ``4 + floor(3 ln N)``, sigma 0.3 in the
@@ -30,7 +31,7 @@ compiled before any method starts, and its compile time recorded; each method's 
 then runs from its first evaluation until the budget is spent (the evaluation in flight
 finishes). The load average is recorded before and after each method. Each time a method
 improves its best training objective, the time, the case evaluations so far and the
-candidate are recorded; afterwards those candidates (at most 40 per method, spread over
+candidate are recorded; afterwards those candidates (at most 12 per method, spread over
 the run, always the last) are scored on the validation cases, exactly (no smoothing):
 the "validation objective" of a method at time t is that of its best training candidate
 at t, so no method selects on validation cases.
@@ -79,10 +80,13 @@ PROBLEMS = {
     "b": "flexible_schedule.toml",
     "c": "flexible_schedule_cvar.toml",
 }
+# The gradient method's step size per problem (Adam, in the unconstrained parameters):
+# with step acceptance a long first step is safe, and the budget allows tens of steps.
+LEARNING_RATE = {"a": 0.2, "b": 0.1, "c": 0.1}
 METHODS = ("gradient", "cmaes", "nelder_mead", "random_search")
 STEP = 0.3  # initial step / sigma of the derivative-free methods, unconstrained units
 ACCEPT = Acceptance(max_increase=0.1, shrink=0.5, max_tries=4)
-MAX_VALIDATED = 40
+MAX_VALIDATED = 12
 COLUMNS = {
     "method": "Method",
     "validation_objective": "Best validation objective",
@@ -194,7 +198,10 @@ def _thin(points: list[dict], keep: int) -> list[dict]:
 
 def compare(problem_key: str, args) -> dict:
     path = ROOT / "configs" / "tuning" / PROBLEMS[problem_key]
-    overrides = [f"validation.cases={args.validation_cases}"]
+    overrides = [
+        f"validation.cases={args.validation_cases}",
+        f"optimizer.learning_rate={LEARNING_RATE[problem_key]}",
+    ]
     if args.train_cases:
         overrides.append(f"train.cases={args.train_cases}")
     if args.t_final:
@@ -208,9 +215,10 @@ def compare(problem_key: str, args) -> dict:
     zs0 = jax.tree_util.tree_map(lambda x: jnp.stack([x] * population), z0)
     print(f"problem {problem_key}: {size} tunables, mode {problem.gradient_mode}", file=sys.stderr)
 
-    # One program scores a candidate (Nelder-Mead, random search and every validation),
-    # one a CMA-ES generation, one takes the gradient.
+    # One program scores a candidate (Nelder-Mead, random search), one a CMA-ES
+    # generation, one takes the gradient, one scores the validation cases in one batch.
     compile_s = {
+        "validation": _timed(lambda: problem.evaluate(z0, validation, validation.size)["exact"]),
         "objective": _timed(lambda: problem.smooth_value(z0)),
         "population": _timed(lambda: problem.smooth_values(zs0)),
         "gradient": _timed(lambda: problem.value_and_grad(z0)[1]),
@@ -221,7 +229,7 @@ def compare(problem_key: str, args) -> dict:
         "nelder_mead": "objective",
         "random_search": "objective",
     }
-    start = problem.evaluate(z0, validation)
+    start = problem.evaluate(z0, validation, chunk=validation.size)
     results = {}
     for method in args.methods:
         load_before = os.getloadavg()[0]
@@ -234,7 +242,7 @@ def compare(problem_key: str, args) -> dict:
         )
         validated = []
         for p in _thin(rec.points, MAX_VALIDATED):
-            e = problem.evaluate(p["z"], validation)
+            e = problem.evaluate(p["z"], validation, chunk=validation.size)
             validated.append(
                 {
                     "t": p["t"],

@@ -154,7 +154,7 @@ class OptimizerSection(_Strict):
     memory_size: Count = 10  # lbfgs
     max_linesearch_steps: Count = 20  # lbfgs
     # How the gradient is taken (jaxfc.tuning.TuningProblem): "auto" picks forward mode
-    # for few tunables and block-rematerialised reverse mode for many.
+    # for few tunables and reverse mode (each frame rematerialised) for many.
     gradient: Literal["auto", "reverse", "reverse_block", "reverse_store", "forward"] = "auto"
     block_frames: Count | None = None  # frames per block of "reverse_block"
 

@@ -96,7 +96,7 @@ def test_stepped_flight_is_the_simulated_flight_to_float32_rounding():
 def test_auto_mode_counts_scalar_tunables():
     assert gradient_mode(1) == "forward"
     assert gradient_mode(FORWARD_MAX_TUNABLES) == "forward"
-    assert gradient_mode(FORWARD_MAX_TUNABLES + 1) == "reverse_block"
+    assert gradient_mode(FORWARD_MAX_TUNABLES + 1) == "reverse"
     problem = _problem("auto")
     assert problem.space.size(problem.loop) == 5  # omega and four Gammas
     assert problem.gradient_mode == "forward"

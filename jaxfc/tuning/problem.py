@@ -46,13 +46,16 @@ __all__ = [
 # Forward mode carries one tangent per tunable along the flight; reverse mode pays for a
 # recomputed forward pass and the adjoint whatever their number. Up to this many
 # tunables forward mode is the cheaper (benchmarks/bench_gradient.py measures both).
+# Beyond, reverse mode with each frame rematerialised: it stores one carry per frame
+# (a few hundred kB per case over 100 s) and, measured on the default study's loop,
+# runs faster and compiles in about half the time of the sqrt-memory block variant.
 FORWARD_MAX_TUNABLES = 8
 
 
 def gradient_mode(tunables: int) -> str:
     """The gradient mode ``"auto"`` picks for ``tunables`` scalar tunables: ``"forward"``
-    up to :data:`FORWARD_MAX_TUNABLES`, ``"reverse_block"`` beyond."""
-    return "forward" if tunables <= FORWARD_MAX_TUNABLES else "reverse_block"
+    up to :data:`FORWARD_MAX_TUNABLES`, ``"reverse"`` beyond."""
+    return "forward" if tunables <= FORWARD_MAX_TUNABLES else "reverse"
 
 
 class CaseBatch(eqx.Module):
@@ -232,11 +235,13 @@ class TuningProblem:
         b = self.train
         return self._value_and_grad(z, self.loop, b.names, b.values, b.keys, self.crossings(z))
 
-    def evaluate(self, z, batch: CaseBatch | None = None) -> dict:
+    def evaluate(self, z, batch: CaseBatch | None = None, chunk: int | None = None) -> dict:
         """Both objectives, their parts and the margins on ``batch`` (default: training),
-        in training-sized chunks; aggregates over all of ``batch``'s cases."""
+        in chunks of ``chunk`` cases (default: the training batch's size, whose program
+        is compiled already; a larger chunk compiles its own, and a batch of cases costs
+        far less per case than a small one); aggregates over all of ``batch``'s cases."""
         batch = self.train if batch is None else batch
-        n, size = self.train.size, batch.size
+        n, size = chunk or self.train.size, batch.size
         found = self.crossings(z)
         chunks = []
         for start in range(0, size, n):
