@@ -89,14 +89,16 @@ ACCEPT = Acceptance(max_increase=0.1, shrink=0.5, max_tries=4)
 MAX_VALIDATED = 12
 COLUMNS = {
     "method": "Method",
-    "validation_objective": "Best validation objective",
+    "train_objective": "Best training objective",
+    "final_validation": "Its validation objective",
+    "final_diverged": "Its diverged validation cases",
+    "best_validation": "Best validation objective on the way",
+    "best_diverged": "Its diverged cases",
     "time_to_best_s": "Wall time to it (s)",
     "cases_to_best": "Case evaluations to it",
-    "diverged_validation_cases": "Diverged validation cases",
     "evaluations": "Objective evaluations in budget",
-    "case_evaluations": "Case evaluations in budget",
     "compile_s": "Compile (s)",
-    "load_average": "Load average (1 min, before/after)",
+    "load_average": "Load (1 min, before/after)",
 }
 
 
@@ -234,9 +236,10 @@ def compare(problem_key: str, args) -> dict:
     for method in args.methods:
         load_before = os.getloadavg()[0]
         rec = _run_method(method, problem, z0, args.budget_s, cfg)
+        seconds = rec.elapsed()
         load_after = os.getloadavg()[0]
         print(
-            f"  {method}: {rec.evaluations} evaluations in {rec.elapsed():.0f} s, "
+            f"  {method}: {rec.evaluations} evaluations in {seconds:.0f} s, "
             f"best train {rec.best:.4g}",
             file=sys.stderr,
         )
@@ -257,7 +260,7 @@ def compare(problem_key: str, args) -> dict:
             "points": validated,
             "evaluations": rec.evaluations,
             "case_evaluations": problem.case_evaluations - rec.cases0,
-            "seconds": rec.elapsed(),
+            "seconds": seconds,
             "compile_s": compile_s[programs[method]],
             "load_average": [load_before, load_after],
         }
@@ -279,58 +282,57 @@ def compare(problem_key: str, args) -> dict:
     }
 
 
-def _best(points: list[dict]) -> dict:
+def _final(points: list[dict]) -> dict:
     return points[-1]  # the last improvement on training is the method's final choice
 
 
+def _best_seen(points: list[dict]) -> dict:
+    """The validated point with the lowest validation objective (the earliest of equals):
+    what stopping on the validation cases would have kept."""
+    return min(points, key=lambda p: (p["validation"], p["t"]))
+
+
 def _time_to(points: list[dict], target: float):
-    """First (time, cases) at which the validation objective is <= ``target``."""
-    for p in points:
-        if p["validation"] <= target * (1 + 1e-9):
-            return p["t"], p["cases"]
-    return None, None
+    """First validated point whose validation objective is <= ``target`` (or None)."""
+    return next((p for p in points if p["validation"] <= target * (1 + 1e-9)), None)
 
 
 def summarise(result: dict) -> tuple[list[dict], dict]:
+    """The table rows and the verdict against the issue's targets, from the validated
+    points alone (so ``--report-only`` rebuilds them from ``compare.json``)."""
     rows, methods = [], result["methods"]
     for method, r in methods.items():
-        best = _best(r["points"])
-        t_best, c_best = _time_to(r["points"], best["validation"])
+        final, best = _final(r["points"]), _best_seen(r["points"])
         rows.append(
             {
                 "method": method.replace("_", "-"),
-                "validation_objective": best["validation"],
-                "time_to_best_s": t_best,
-                "cases_to_best": c_best,
-                "diverged_validation_cases": best["diverged"],
+                "train_objective": final["train"],
+                "final_validation": final["validation"],
+                "final_diverged": final["diverged"],
+                "best_validation": best["validation"],
+                "best_diverged": best["diverged"],
+                "time_to_best_s": best["t"],
+                "cases_to_best": best["cases"],
                 "evaluations": r["evaluations"],
-                "case_evaluations": r["case_evaluations"],
                 "compile_s": r["compile_s"],
                 "load_average": "/".join(f"{x:.1f}" for x in r["load_average"]),
             }
         )
     verdict = {}
-    if "gradient" in methods and "cmaes" in methods:
-        cma = _best(methods["cmaes"]["points"])
-        t_cma, _ = _time_to(methods["cmaes"]["points"], cma["validation"])
-        t_grad, c_grad = _time_to(methods["gradient"]["points"], cma["validation"])
-        verdict["cmaes_best_validation"] = cma["validation"]
-        verdict["cmaes_time_to_best_s"] = t_cma
-        verdict["gradient_time_to_cmaes_best_s"] = t_grad
-        verdict["gradient_cases_to_cmaes_best"] = c_grad
-        verdict["time_ratio_gradient_to_cmaes"] = (
-            None if t_grad is None or not t_cma else t_grad / t_cma
-        )
-    free = [m for m in methods if m != "gradient"]
-    if "gradient" in methods and free:
-        best_free = min(free, key=lambda m: _best(methods[m]["points"])["validation"])
-        b = _best(methods[best_free]["points"])
-        t_free, _ = _time_to(methods[best_free]["points"], b["validation"])
-        t_grad, _ = _time_to(methods["gradient"]["points"], b["validation"])
-        verdict["best_derivative_free"] = best_free
-        verdict["best_derivative_free_validation"] = b["validation"]
-        verdict["best_derivative_free_time_s"] = t_free
-        verdict["gradient_time_to_it_s"] = t_grad
+    if "gradient" not in methods:
+        return rows, verdict
+    grad = methods["gradient"]["points"]
+    for other in [m for m in methods if m != "gradient"]:
+        target = _best_seen(methods[other]["points"])
+        reach = _time_to(grad, target["validation"])
+        verdict[other] = {
+            "best_validation": target["validation"],
+            "its_time_s": target["t"],
+            "gradient_time_to_it_s": None if reach is None else reach["t"],
+            "time_ratio_gradient_to_it": (
+                None if reach is None or not target["t"] else reach["t"] / target["t"]
+            ),
+        }
     return rows, verdict
 
 
@@ -346,10 +348,11 @@ def _figures(result: dict, folder: Path) -> None:
         for method, r in result["methods"].items():
             xs = [max(p[axis], 1e-3) for p in r["points"]]
             ys = [p["validation"] for p in r["points"]]
-            end = r["seconds"] if axis == "t" else r["case_evaluations"]
+            end = max(xs[-1], result["budget_s"]) if axis == "t" else r["case_evaluations"]
             ax.step(xs + [end], ys + ys[-1:], where="post", label=method.replace("_", "-"))
         ax.axhline(result["start"]["validation"], color="0.6", lw=0.8, ls="--", label="start")
         ax.set_xscale("log")
+        ax.set_yscale("log")
         ax.set_xlabel(label)
         ax.set_ylabel(f"validation objective ({result['validation_cases']} cases)")
         ax.set_title(
@@ -362,38 +365,46 @@ def _figures(result: dict, folder: Path) -> None:
         fig.savefig(folder / name, dpi=120)
 
 
-def write(result: dict, out: Path) -> dict:
+def write(result: dict, out: Path) -> Path:
+    """The problem's folder: tuned configs and their studies, the trace and
+    ``compare.json``; then :func:`report`."""
     cfg, base, study, space = result.pop("_cfg")
     folder = out / result["problem"]
     folder.mkdir(parents=True, exist_ok=True)
-    rows, verdict = summarise(result)
-    write_table(rows, COLUMNS, folder / "table.md", folder / "table.csv")
-    trace = []
     for method, r in result["methods"].items():
-        best = _best(r["points"])
         name = f"{cfg.tuning.name}-{method}"
-        tuned = tuned_config(base, space, best["z"], name)
+        tuned = tuned_config(base, space, _final(r["points"])["z"], name)
         (folder / f"tuned_{method}.toml").write_text(tomli_w.dumps(_portable(tuned.to_dict())))
         s = _study_toml(cfg, study)
         s["study"]["name"] = f"{name}-validation"
         s["study"]["base"] = f"tuned_{method}.toml"
         (folder / f"study_{method}.toml").write_text(tomli_w.dumps(s))
         for p in r["points"]:
-            trace.append({"method": method, **{k: p[k] for k in p if k != "z"}})
             p["config_values"] = space.config_values(p.pop("z"))
-    with open(folder / "trace.csv", "w") as f:
-        f.write("method,t_s,case_evaluations,train_smooth,validation,diverged\n")
-        for t in trace:
-            f.write(
-                f"{t['method']},{t['t']:.3f},{t['cases']},{t['train']:.6g},"
-                f"{t['validation']:.6g},{t['diverged']}\n"
-            )
-    _figures(result, folder)
-    result["verdict"] = verdict
     result["devices"] = [str(d) for d in jax.devices()]
     result["cpus"] = os.cpu_count()
     (folder / "compare.json").write_text(json.dumps(result, indent=2, default=float))
-    print(f"\n## problem ({result['problem']})\n")
+    report(folder)
+    return folder
+
+
+def report(folder: Path) -> dict:
+    """``table.md`` / ``table.csv``, ``trace.csv``, the figures and the verdict, from
+    ``folder/compare.json``; prints the table and the verdict."""
+    result = json.loads((folder / "compare.json").read_text())
+    rows, verdict = summarise(result)
+    write_table(rows, COLUMNS, folder / "table.md", folder / "table.csv")
+    with open(folder / "trace.csv", "w") as f:
+        f.write("method,t_s,case_evaluations,train_smooth,validation,diverged\n")
+        for method, r in result["methods"].items():
+            for p in r["points"]:
+                f.write(
+                    f"{method},{p['t']:.3f},{p['cases']},{p['train']:.6g},"
+                    f"{p['validation']:.6g},{p['diverged']}\n"
+                )
+    _figures(result, folder)
+    (folder / "verdict.json").write_text(json.dumps(verdict, indent=2))
+    print(f"\n## problem ({result['problem']}), start {result['start']}\n")
     print((folder / "table.md").read_text())
     print(json.dumps(verdict, indent=2))
     return verdict
@@ -408,6 +419,9 @@ def main() -> None:
     p.add_argument("--t-final", type=float, default=None, help="shorter horizon (s)")
     p.add_argument("--train-cases", type=int, default=None)
     p.add_argument("--validation-cases", type=int, default=256)
+    p.add_argument(
+        "--report-only", action="store_true", help="rebuild tables and figures from compare.json"
+    )
     a = p.parse_args()
     a.methods = [m for m in a.methods.split(",") if m]
     for m in a.methods:
@@ -421,7 +435,10 @@ def main() -> None:
         p.error(f"--budget-s = {a.budget_s}: must be > 0")
     out = Path(a.out)
     for k in problems:
-        write(compare(k, a), out)
+        if a.report_only:
+            report(out / k)
+        else:
+            write(compare(k, a), out)
 
 
 if __name__ == "__main__":

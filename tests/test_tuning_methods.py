@@ -458,3 +458,40 @@ def test_tune_with_lbfgs_and_cmaes_writes_the_usual_folder_and_counts_honestly(
     assert [int(r["generation"]) for r in rows] == [1, 1, 1, 2, 2, 2]
     report = (folder / "report.md").read_text()
     assert "L-BFGS, zoom line search" in report and "population 3" in report
+
+
+def test_the_comparison_problems_have_the_sizes_and_objectives_they_state():
+    """experiments/tune_compare.py's problems: (a) 5 tunables, (b) 24 (omega_m, zeta_m at
+    9 knots, 4 Gammas, projection bound, dead-zone width) on the mean, (c) the same on the
+    CVaR at alpha = 0.9; and (b) starts at the constant chapter-3 dead-zone design: its
+    flat schedule's loop has the constant design's vector field to the bit."""
+    from jaxfc.build import build_closed_loop
+    from jaxfc.studies import load_controllers, with_controller
+    from jaxfc.tune_config import load_tuning
+    from jaxfc.tuning.run import build_problem
+
+    sizes = {}
+    for name in ("flexible_adaptive_pd", "flexible_schedule", "flexible_schedule_cvar"):
+        cfg, base, study = load_tuning(ROOT / "configs" / "tuning" / f"{name}.toml")
+        problem, validation = build_problem(cfg, base, study)
+        sizes[name] = (problem.space.size(problem.loop), cfg.objective.aggregation)
+        if name == "flexible_schedule":
+            assert validation.size == 256 and problem.train.size == 32
+            assert problem.gradient_mode == "reverse"
+            chapter3 = load_controllers(ROOT / "configs" / "controllers" / "chapter3.toml", True)
+            constant = with_controller(base, chapter3["adaptive_dead_zone"][1])
+            flat, const = problem.loop, build_closed_loop(constant)
+            y = jax.tree_util.tree_map(lambda v: v + 0.01, const.init())
+            meas = jnp.array([0.01, 0.02])
+            for t in (3.0, 55.0):
+                for a, b in zip(
+                    jax.tree_util.tree_leaves(flat.vector_field(t, y, meas)),
+                    jax.tree_util.tree_leaves(const.vector_field(t, y, meas)),
+                    strict=True,
+                ):
+                    assert np.asarray(a).tobytes() == np.asarray(b).tobytes()
+    assert sizes == {
+        "flexible_adaptive_pd": (5, "mean"),
+        "flexible_schedule": (24, "mean"),
+        "flexible_schedule_cvar": (24, "cvar"),
+    }
