@@ -495,3 +495,34 @@ def test_the_comparison_problems_have_the_sizes_and_objectives_they_state():
         "flexible_schedule": (24, "mean"),
         "flexible_schedule_cvar": (24, "cvar"),
     }
+
+
+def test_a_design_leaving_the_projections_inner_set_is_penalised_and_zero_inside():
+    """Re-matching the initial gains to a tuned reference model can push them out of the
+    ellipsoidal projection's inner set (a config jaxfc.build refuses): the objective's
+    penalty is zero while their load stays under PROJECTION_LOAD and grows past it."""
+    from jaxfc.tune_config import load_tuning
+    from jaxfc.tuning.parameters import projection_load
+    from jaxfc.tuning.problem import PROJECTION_LOAD
+    from jaxfc.tuning.run import build_problem
+
+    cfg, base, study = load_tuning(
+        ROOT / "configs" / "tuning" / "flexible_schedule.toml", ["train.cases=2"]
+    )
+    problem, _ = build_problem(cfg, base, study)
+    z0 = problem.space.initial(problem.loop)
+    start = problem.space.apply(problem.loop, z0)
+    g0 = np.linalg.norm(np.asarray(start.controller.initial_gains))
+    eps = float(start.controller.law.law.epsilon)
+    want = g0 * np.sqrt(1 + eps) / float(start.controller.law.law.theta_max[0])
+    assert float(projection_load(start)) == pytest.approx(want, rel=1e-6)
+    assert float(problem._margins(start, problem.crossings(z0))[0]) == 0.0
+    # A faster reference model at lift-off re-matches larger gains: past the load limit.
+    values = problem.space.to_values(z0)
+    omega = np.asarray(values["omega"]).copy()
+    omega[0] = 7.5
+    tuned = problem.space.apply(problem.loop, problem.space.from_values({**values, "omega": omega}))
+    load = float(projection_load(tuned))
+    assert load > 1.0  # jaxfc.build would refuse this design
+    penalty = float(problem._margins(tuned, problem.crossings(z0))[0])
+    assert penalty == pytest.approx(1.0e4 * (load - PROJECTION_LOAD) ** 2, rel=1e-5)

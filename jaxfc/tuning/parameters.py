@@ -37,7 +37,15 @@ from ..adaptation import BarrierLaw, DeadZone, ProjectionLaw
 from ..controllers.mrac import MRAC, matching_gains
 from ..reference import IntegralReference
 
-__all__ = ["TUNABLES", "Tunable", "Bounds", "ParameterSpace", "get_parameters", "set_parameters"]
+__all__ = [
+    "TUNABLES",
+    "Tunable",
+    "Bounds",
+    "ParameterSpace",
+    "get_parameters",
+    "set_parameters",
+    "projection_load",
+]
 
 _DEG = float(np.pi / 180.0)
 
@@ -249,6 +257,21 @@ def rematch_initial_gains(old_loop, new_loop, design_time: float):
     mu_a, mu_c = _design_coefficients(old_loop.controller, design_time)
     gains = matching_gains(mu_a, mu_c, new_loop.controller.reference, design_time)
     return eqx.tree_at(lambda lp: lp.controller.initial_gains, new_loop, gains)
+
+
+def projection_load(loop):
+    """``max_j |Theta_0,j| sqrt(1 + eps) / theta_max_j`` of an MRAC whose update law
+    projects onto an ellipsoid: the initial (matched) gains' share of the projection's
+    inner set, which must stay below 1 (Lemma 3.2; ``jaxfc.build`` refuses a config
+    beyond it). Re-matching the gains to a tuned reference model, or tuning the bound,
+    can push it over. ``None`` if the loop's controller has no such projection."""
+    law = getattr(loop.controller, "law", None)
+    while isinstance(law, (DeadZone, ProjectionLaw)) and not isinstance(law, ProjectionLaw):
+        law = law.law
+    if not isinstance(law, ProjectionLaw) or not isinstance(loop.controller, MRAC):
+        return None
+    columns = jnp.linalg.norm(loop.controller.initial_gains, axis=0)
+    return jnp.max(columns * jnp.sqrt(1.0 + law.epsilon) / law.theta_max)
 
 
 def get_parameters(loop, names) -> dict:

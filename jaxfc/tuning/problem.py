@@ -33,7 +33,7 @@ from .objective import (
     margin_penalty,
     stability_penalty,
 )
-from .parameters import TUNABLES, ParameterSpace
+from .parameters import TUNABLES, ParameterSpace, projection_load
 
 __all__ = [
     "CaseBatch",
@@ -50,6 +50,12 @@ __all__ = [
 # (a few hundred kB per case over 100 s) and, measured on the default study's loop,
 # runs faster and compiles in about half the time of the sqrt-memory block variant.
 FORWARD_MAX_TUNABLES = 8
+
+# A tuned MRAC with an ellipsoidal projection must keep its matched initial gains inside
+# the projection's inner set (parameters.projection_load < 1); beyond PROJECTION_LOAD the
+# objective pays PROJECTION_WEIGHT x (load - PROJECTION_LOAD)^2 (1.0 at 1 % over).
+PROJECTION_LOAD = 0.98
+PROJECTION_WEIGHT = 1.0e4
 
 
 def gradient_mode(tunables: int) -> str:
@@ -155,6 +161,11 @@ class TuningProblem:
         guard = self.objective.stability
         if guard is not None:
             penalty = penalty + stability_penalty(loop, guard)[0]
+        load = projection_load(loop)
+        if load is not None:
+            # Zero inside 98 % of the projection's inner set: the tuned design stays one
+            # that jaxfc.build accepts (and the projection's proof holds for).
+            penalty = penalty + PROJECTION_WEIGHT * jax.nn.relu(load - PROJECTION_LOAD) ** 2
         return penalty, margins
 
     def stability(self, z) -> dict:
