@@ -29,6 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.scipy.special import ndtr, ndtri
 
+from .linalg import matvec
 from .vehicles.launch_vehicle import _FACTORS as _VEHICLE_FACTORS
 
 __all__ = [
@@ -276,7 +277,10 @@ class DispersionSpec(eqx.Module):
     def transform(self, u: jax.Array) -> jax.Array:
         """Map one case's uniforms ``(d,)`` to quantity values ``(d,)``."""
         if self.cholesky is not None:
-            u = ndtr(self.cholesky @ ndtri(u))
+            # A sum of products in index order (not ``@``): vmapped over a chunk, ``@``
+            # is one matrix product whose kernel, and so whose rounding, depends on the
+            # chunk's size; a case must not depend on the chunk it is sampled in.
+            u = ndtr(matvec(self.cholesky, ndtri(u)))
         return jnp.stack([dist.ppf(u[k]) for k, dist in enumerate(self.distributions)])
 
     @property
