@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import json
 import time
 from pathlib import Path
 
@@ -30,6 +31,7 @@ from jaxfc.landing import (  # noqa: E402
     run_cases,
     table_metrics,
 )
+from jaxfc.runner import cpu_isa, package_versions  # noqa: E402
 from jaxfc.trim import lateral_directional_model, short_period_model, trim  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -266,6 +268,9 @@ if __name__ == "__main__":
     cfg = load_landing_config(a.config, a.set)
     runs = fly(cfg, a.t_final or cfg.scenario.t_final_s)
     _, text = write_tables(cfg, runs, out)
+    # The tables reproduce bit for bit on a CPU of the same instruction set (cpu_isa).
+    provenance = {"cpu_isa": cpu_isa(), "packages": package_versions()}
+    (out / "provenance.json").write_text(json.dumps(provenance, indent=2) + "\n")
     figures(runs, out)
     print(text)
     print(design_check(cfg, out))

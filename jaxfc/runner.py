@@ -36,7 +36,7 @@ from .build import build_closed_loop, case_key
 from .metrics import UNITS, Status, to_report_units
 from .simulate import SimulationResult, simulate
 
-__all__ = ["run_config", "simulate_config", "package_versions", "write_run_folder"]
+__all__ = ["run_config", "simulate_config", "package_versions", "cpu_isa", "write_run_folder"]
 
 _PACKAGES = (
     "jaxfc",
@@ -59,6 +59,39 @@ def package_versions() -> dict[str, str]:
         except metadata.PackageNotFoundError:
             out[p] = "not installed"
     return out
+
+
+# x86-64 vector extensions that change what XLA's CPU backend emits, widest first.
+_ISA_LEVELS = ("avx512f", "avx2", "avx", "sse4_2")
+
+
+def cpu_isa(cpuinfo: str | None = None) -> str:
+    """The instruction set XLA's CPU backend compiles for on this machine, e.g.
+    ``"x86_64-avx2-fma"``: the architecture, its widest vector extension and whether it
+    has fused multiply-add.
+
+    XLA compiles for the CPU it runs on, so a program's float32 results are bit for bit
+    the same from run to run, chunk to chunk and device to device on one kind of CPU, but
+    may differ in the last bits between CPUs of different instruction sets (a wider
+    vector, a fused multiply-add). Results record it beside the package versions.
+    ``cpuinfo``: the text of ``/proc/cpuinfo`` (read when ``None``, where it exists).
+    """
+    arch = platform.machine() or "unknown"
+    if cpuinfo is None:
+        try:
+            cpuinfo = Path("/proc/cpuinfo").read_text()
+        except OSError:
+            return arch
+    flags: set[str] = set()
+    for line in cpuinfo.splitlines():
+        if line.startswith(("flags", "Features")):
+            flags = set(line.partition(":")[2].split())
+            break
+    parts = [arch]
+    parts += [level for level in _ISA_LEVELS if level in flags][:1]
+    if "fma" in flags:
+        parts.append("fma")
+    return "-".join(parts)
 
 
 _simulate_jit = eqx.filter_jit(simulate)

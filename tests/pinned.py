@@ -137,10 +137,28 @@ def read_table(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(f))
 
 
-def same_cell(stored: str, value) -> bool:
+def same_cell(stored: str, value, rtol: float = 0.0) -> bool:
     """``value`` written as the experiment writes it (``csv`` of the Python value) equals
-    the committed cell: floats to every digit stored, others as text."""
+    the committed cell: floats to every digit stored (within ``rtol`` if given), others
+    as text."""
     if isinstance(value, bool) or not isinstance(value, float):
         return str(value) == stored
     s = float(stored)
-    return (np.isnan(s) and np.isnan(value)) or s == value
+    if np.isnan(s) or np.isnan(value):
+        return bool(np.isnan(s) and np.isnan(value))
+    return s == value or abs(value - s) <= rtol * abs(s)
+
+
+# Between CPUs of different instruction sets (jaxfc.runner.cpu_isa) XLA emits different
+# code (vector width, fused multiply-adds), and a 6-DoF landing of 60 s carries the last-bit
+# differences to about 1e-6 relative: seen between an AVX-512 and an AVX2 machine, at most
+# 2.5e-6 over Table 4.2. On the instruction set that made a table, it must match to the bit.
+CROSS_ISA_RTOL = 1e-5
+
+
+def made_on(table: Path) -> str | None:
+    """The ``cpu_isa`` recorded in ``provenance.json`` beside a committed table."""
+    import json
+
+    path = Path(table).parent / "provenance.json"
+    return json.loads(path.read_text())["cpu_isa"] if path.exists() else None

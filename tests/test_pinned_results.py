@@ -14,6 +14,7 @@ import pytest
 
 import pinned as P
 from jaxfc import xla_setup
+from jaxfc.runner import cpu_isa
 
 REFERENCE = json.loads(P.REFERENCE.read_text())
 LABELS = list(REFERENCE["controllers"])
@@ -58,7 +59,7 @@ def test_default_study_cases_are_bit_for_bit_the_pinned_ones(runners, label):
     assert got == want
 
 
-def _compare_rows(rows, stored, key):
+def _compare_rows(rows, stored, key, rtol: float = 0.0):
     by_key = {tuple(r[k] for k in key): r for r in stored}
     assert rows, "nothing was recomputed"
     for row in rows:
@@ -66,7 +67,7 @@ def _compare_rows(rows, stored, key):
         assert k in by_key, f"{k}: not in the committed table"
         want = by_key[k]
         assert list(row) == list(want), f"{k}: the table's columns changed"
-        changed = {c: (want[c], row[c]) for c in row if not P.same_cell(want[c], row[c])}
+        changed = {c: (want[c], row[c]) for c in row if not P.same_cell(want[c], row[c], rtol)}
         assert not changed, f"{k}: committed -> recomputed {changed}"
 
 
@@ -80,8 +81,13 @@ def test_table_2_1_rows_reproduce_the_committed_table():
 
 def test_table_4_2_rows_reproduce_the_committed_table():
     """``experiments/results/ch4_landing/table.csv`` (every column, to every digit it
-    stores) for every case of the update law ``pinned.CH4_CONTROLLER``."""
+    stores) for every case of the update law ``pinned.CH4_CONTROLLER``: to the bit on a
+    CPU of the instruction set recorded beside the table, to ``pinned.CROSS_ISA_RTOL``
+    on another (the text columns, status and remarks, exactly on both)."""
     rows = P.ch4_rows()
     stored = P.read_table(P.CH4_TABLE)
     assert len(rows) == sum(r["controller"] == P.CH4_CONTROLLER for r in stored) == 6
-    _compare_rows(rows, stored, ("case", "controller"))
+    made_on = P.made_on(P.CH4_TABLE)
+    assert made_on is not None, "the table records the instruction set it was made on"
+    rtol = 0.0 if made_on == cpu_isa() else P.CROSS_ISA_RTOL
+    _compare_rows(rows, stored, ("case", "controller"), rtol)

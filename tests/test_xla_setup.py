@@ -57,3 +57,14 @@ def test_this_process_runs_with_the_option():
     import os
 
     assert ENTRY in os.environ.get("XLA_FLAGS", "")
+
+
+def test_cpu_isa_names_the_widest_vector_extension_and_fma():
+    from jaxfc.runner import cpu_isa
+
+    avx512 = "processor : 0\nflags : fpu sse4_2 avx avx2 fma avx512f avx512bw\n"
+    avx2 = "processor : 0\nflags : fpu sse4_2 avx avx2 fma\n"
+    old = "processor : 0\nflags : fpu sse4_2\n"
+    isas = [cpu_isa(text).split("-", 1)[1] for text in (avx512, avx2, old)]
+    assert isas == ["avx512f-fma", "avx2-fma", "sse4_2"]
+    assert cpu_isa("no flags here") == cpu_isa("no flags here").split("-")[0]
