@@ -22,15 +22,13 @@ Reports and configs use degrees; :func:`to_report_units` converts once, at the e
 
 from __future__ import annotations
 
-import enum
-
 import numpy as np
+
+from .system import LIMIT_TOLERANCE as LIMIT_TOLERANCE
+from .system import Status as Status
 
 INTEGRAL_METRICS = ("iae", "control_effort", "time_on_position_limit", "time_on_rate_limit")
 PEAK_METRICS = ("peak_deflection", "peak_alpha", "peak_deflection_rate", "peak_attitude_error")
-
-# A deflection within this fraction of its limit counts as "on the limit".
-LIMIT_TOLERANCE = 1e-3
 
 ANGLE_METRICS = {
     "iae",
@@ -51,24 +49,6 @@ UNITS = {
     "peak_deflection_rate": "deg/s",
     "peak_attitude_error": "deg",
 }
-
-
-class Status(enum.IntEnum):
-    """Per-case outcome of a simulation; anything but ``OK`` is a flagged divergence."""
-
-    OK = 0
-    NON_FINITE = 1
-    ATTITUDE_ERROR_EXCEEDED = 2
-    ANGLE_OF_ATTACK_EXCEEDED = 3
-
-    @property
-    def reason(self) -> str:
-        return {
-            0: "ok",
-            1: "state became NaN or infinite",
-            2: "attitude error exceeded its divergence limit",
-            3: "angle of attack exceeded its divergence limit",
-        }[int(self)]
 
 
 def to_report_units(metrics: dict) -> dict:
