@@ -11,7 +11,8 @@ Signal flow (thesis fig. 2.6)::
 State ``y = {"plant", "actuator", "controller", "metrics"}`` (and ``"estimator"``,
 ``"filter"`` when the loop has them). The measurement is held over one autopilot frame
 and passed to the vector field as ``args``; everything else is continuous. ``metrics``
-holds the integral metrics of :mod:`jaxfc.metrics`.
+holds the integral metrics of :data:`PITCH_METRICS`, the loop's declared metrics
+(:class:`~jaxfc.system.Metric`), which :mod:`jaxfc.metrics` reports.
 
 What the autopilot sees is the held measurement, or an estimator's estimate of it, or
 the output of a sensor filter fed with it (:mod:`jaxfc.filters`, e.g. the slope blending
@@ -19,6 +20,8 @@ that removes the sensed bending mode).
 """
 
 from __future__ import annotations
+
+from typing import ClassVar
 
 import equinox as eqx
 import jax.numpy as jnp
@@ -30,16 +33,48 @@ from .controllers import AbstractController
 from .disturbances import AbstractWind
 from .estimators import AbstractEstimator
 from .filters import AbstractSensorFilter
-from .metrics import LIMIT_TOLERANCE, Status
 from .plants import AbstractPitchPlant
 from .sensors import PitchSensors
+from .system import (
+    LIMIT_TOLERANCE,
+    NON_FINITE,
+    AbstractSystem,
+    Metric,
+    Status,
+    StatusCheck,
+    first_failure,
+    integral_metrics,
+)
 
-__all__ = ["PitchClosedLoop"]
+__all__ = ["PitchClosedLoop", "PITCH_METRICS", "PITCH_STATUS_CHECKS"]
 
 Scalar = Float[Array, ""]
 
+# ``u_c`` the attitude command, ``theta`` the attitude, ``delta`` the engine deflection,
+# ``alpha`` the angle of attack (wind included), ``L`` and ``R`` the actuator's position
+# and rate limits (less LIMIT_TOLERANCE of them).
+PITCH_METRICS = (
+    Metric("iae", "integral", "rad s", "deg s", True, "integral of |u_c - theta|"),
+    Metric("control_effort", "integral", "rad s", "deg s", True, "integral of |delta|"),
+    Metric("time_on_position_limit", "integral", "s", "s", False, "time with |delta| >= L"),
+    Metric("time_on_rate_limit", "integral", "s", "s", False, "time with |delta_dot| >= R"),
+    Metric("peak_deflection", "peak", "rad", "deg", True, "max |delta|"),
+    Metric("peak_alpha", "peak", "rad", "deg", True, "max |alpha|"),
+    Metric("peak_deflection_rate", "peak", "rad/s", "deg/s", True, "max |delta_dot|"),
+    Metric("peak_attitude_error", "peak", "rad", "deg", True, "max |u_c - theta|"),
+)
+"""The pitch loop's metrics: the integrands of its ``"metrics"`` state and its peak
+signals, in this order; :mod:`jaxfc.metrics` derives the package's metric tables from it."""
 
-class PitchClosedLoop(eqx.Module):
+PITCH_STATUS_CHECKS = (
+    NON_FINITE,
+    StatusCheck(Status.ATTITUDE_ERROR_EXCEEDED, "|u_c - theta| exceeded max_attitude_error"),
+    StatusCheck(Status.ANGLE_OF_ATTACK_EXCEEDED, "|alpha| exceeded max_alpha"),
+)
+"""The pitch loop's frame-end checks, in priority order."""
+
+
+class PitchClosedLoop(AbstractSystem):
     """Plant + actuator + sensors + autopilot + command + wind.
 
     Attributes:
@@ -54,7 +89,13 @@ class PitchClosedLoop(eqx.Module):
         estimator_covariance: the estimator's initial covariance.
         sensor_filter: ``None`` or a linear filter from the held measurement to the
             autopilot (:mod:`jaxfc.filters`); not combined with an estimator.
+
+    It is an :class:`~jaxfc.system.AbstractSystem` with the metrics
+    :data:`PITCH_METRICS` and the status checks :data:`PITCH_STATUS_CHECKS`.
     """
+
+    metrics: ClassVar[tuple[Metric, ...]] = PITCH_METRICS
+    status_checks: ClassVar[tuple[StatusCheck, ...]] = PITCH_STATUS_CHECKS
 
     plant: AbstractPitchPlant
     actuator: SecondOrderActuator
@@ -84,7 +125,7 @@ class PitchClosedLoop(eqx.Module):
             "plant": self.plant.init(),
             "actuator": self.actuator.init(),
             "controller": self.controller.init(),
-            "metrics": jnp.zeros(4),
+            "metrics": jnp.zeros(len(integral_metrics(self.metrics))),
         }
         if self.estimator is not None:
             y["estimator"] = self.estimator.init(self.plant.init(), self.estimator_covariance)
@@ -150,7 +191,7 @@ class PitchClosedLoop(eqx.Module):
         on_rate = jnp.abs(self.actuator.rate(y["actuator"])) >= self.actuator.rate_limit * (
             1 - LIMIT_TOLERANCE
         )
-        metrics_dot = jnp.stack(
+        metrics_dot = jnp.stack(  # the integrands of PITCH_METRICS, in order
             [
                 jnp.abs(u_c - y["plant"][0]),
                 jnp.abs(delta),
@@ -167,7 +208,8 @@ class PitchClosedLoop(eqx.Module):
         }
 
     def peak_signals(self, t: Scalar, y) -> Float[Array, " 4"]:
-        """``[|delta|, |alpha|, |delta_dot|, |u_c - theta|]`` for the running maxima."""
+        """``[|delta|, |alpha|, |delta_dot|, |u_c - theta|]`` (rad, rad/s): the signals of
+        the peak metrics of :data:`PITCH_METRICS`, in order."""
         alpha = self.plant.angle_of_attack(t, y["plant"], self.alpha_wind(t))
         return jnp.abs(
             jnp.stack(
@@ -181,12 +223,14 @@ class PitchClosedLoop(eqx.Module):
         )
 
     def status(self, t: Scalar, y) -> Array:
-        """The :class:`~jaxfc.metrics.Status` code of state ``y`` (int32)."""
-        finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(v)) for v in _leaves(y)]))
+        """The :class:`~jaxfc.system.Status` code of state ``y`` (int32), by
+        :data:`PITCH_STATUS_CHECKS`."""
         peaks = self.peak_signals(t, y)
-        code = jnp.where(peaks[1] > self.max_alpha, Status.ANGLE_OF_ATTACK_EXCEEDED, Status.OK)
-        code = jnp.where(peaks[3] > self.max_attitude_error, Status.ATTITUDE_ERROR_EXCEEDED, code)
-        return jnp.where(finite, code, Status.NON_FINITE).astype(jnp.int32)
+        exceeded = {
+            Status.ATTITUDE_ERROR_EXCEEDED: peaks[3] > self.max_attitude_error,
+            Status.ANGLE_OF_ATTACK_EXCEEDED: peaks[1] > self.max_alpha,
+        }
+        return first_failure(y, self.status_checks, exceeded)
 
     def record(self, t: Scalar, y, meas: Float[Array, " 2"]) -> dict[str, Array]:
         """Signals for time histories (SI units)."""
@@ -208,12 +252,6 @@ class PitchClosedLoop(eqx.Module):
         out.update(self.plant.signals(t, y["plant"]))
         out.update(self.controller.signals(t, y["controller"], seen, u_c))
         return out
-
-
-def _leaves(tree):
-    import jax
-
-    return jax.tree_util.tree_leaves(tree)
 
 
 class PlantDynamics(eqx.Module):

@@ -4,6 +4,11 @@ Integral metrics are extra ODE states, so a batch run needs no time histories an
 gradient of a metric is the gradient of a final state. Running maxima are taken over
 every integration step (not only over saved samples).
 
+Each system declares its own metrics (:class:`~jaxfc.system.Metric`, see
+:mod:`jaxfc.system`). The tables here are those of the pitch loop,
+:data:`~jaxfc.closed_loop.PITCH_METRICS`, the metrics of every Monte Carlo study, run,
+report and tuning objective, derived from that declaration (it is their one source):
+
 ============================  =================================  ===========
 name                          definition                         unit (SI)
 ============================  =================================  ===========
@@ -22,39 +27,42 @@ Reports and configs use degrees; :func:`to_report_units` converts once, at the e
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
-from .system import LIMIT_TOLERANCE as LIMIT_TOLERANCE
-from .system import Status as Status
+from .closed_loop import PITCH_METRICS
+from .system import LIMIT_TOLERANCE, Metric, Status, integral_metrics, peak_metrics
 
-INTEGRAL_METRICS = ("iae", "control_effort", "time_on_position_limit", "time_on_rate_limit")
-PEAK_METRICS = ("peak_deflection", "peak_alpha", "peak_deflection_rate", "peak_attitude_error")
+__all__ = [
+    "ANGLE_METRICS",
+    "INTEGRAL_METRICS",
+    "LIMIT_TOLERANCE",
+    "PEAK_METRICS",
+    "Status",
+    "UNITS",
+    "to_report_units",
+]
 
-ANGLE_METRICS = {
-    "iae",
-    "control_effort",
-    "peak_deflection",
-    "peak_alpha",
-    "peak_deflection_rate",
-    "peak_attitude_error",
-}
+INTEGRAL_METRICS = tuple(m.name for m in integral_metrics(PITCH_METRICS))
+"""The pitch loop's integral metrics, in the order of its ``"metrics"`` state."""
+PEAK_METRICS = tuple(m.name for m in peak_metrics(PITCH_METRICS))
+"""The pitch loop's peak metrics, in the order of its peak signals."""
 
-UNITS = {
-    "iae": "deg s",
-    "control_effort": "deg s",
-    "time_on_position_limit": "s",
-    "time_on_rate_limit": "s",
-    "peak_deflection": "deg",
-    "peak_alpha": "deg",
-    "peak_deflection_rate": "deg/s",
-    "peak_attitude_error": "deg",
-}
+ANGLE_METRICS = {m.name for m in PITCH_METRICS if m.angle}
+"""The pitch metrics that are angles (or their integrals or rates): rad -> deg in reports."""
+
+UNITS = {m.name: m.report_unit for m in PITCH_METRICS}
+"""Pitch metric name -> its unit in reports and configs (degree-based)."""
 
 
-def to_report_units(metrics: dict) -> dict:
-    """Convert SI metric values (rad-based) to report units (degree-based)."""
+def to_report_units(metrics: dict, declared: Sequence[Metric] = PITCH_METRICS) -> dict:
+    """Convert SI metric values (rad-based) to report units (degree-based): the angles
+    of the declaration ``declared`` (default: the pitch loop's) from rad to deg, every
+    other value as it is."""
+    angles = {m.name for m in declared if m.angle}
     out = {}
     for name, value in metrics.items():
         value = np.asarray(value)
-        out[name] = np.degrees(value) if name in ANGLE_METRICS else value
+        out[name] = np.degrees(value) if name in angles else value
     return out
