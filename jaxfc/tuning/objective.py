@@ -34,12 +34,14 @@ of the same bandwidth would demand beyond the rate limit
 before and after, train and validation — is re-scored with the exact metrics.
 
 The surrogate integrals are extra states of :class:`SurrogateLoop`, a wrapper around the
-closed loop (the closed loop itself is unchanged).
+closed loop (an :class:`~jaxfc.system.AbstractWrappedSystem`; the closed loop itself is
+unchanged).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import equinox as eqx
 import jax
@@ -47,8 +49,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..analysis import loop_margins, loop_matrices
+from ..closed_loop import PITCH_METRICS, PitchClosedLoop
 from ..metrics import ANGLE_METRICS, UNITS
 from ..simulate import BatchedSystem, simulate
+from ..system import AbstractWrappedSystem, Metric
 
 __all__ = [
     "SurrogateLoop",
@@ -86,47 +90,29 @@ _SMOOTH = {
 _ANGLE_TERMS = ANGLE_METRICS | {"position_limit_excess", "rate_limit_excess"}
 
 
-class SurrogateLoop(eqx.Module):
-    """A closed loop with the integrals of the module docstring as extra states.
+class SurrogateLoop(AbstractWrappedSystem):
+    """A pitch closed loop with the integrals of the module docstring as extra states.
 
     State: the closed loop's, plus ``"tuning"`` = the integrals of
-    :data:`SURROGATE_INTEGRALS` (s, s, rad s, rad). Everything else is the closed loop's.
+    :data:`SURROGATE_INTEGRALS` (s, s, rad s, rad), which the objective reads from the
+    final state. Its metrics are the pitch loop's (:data:`~jaxfc.closed_loop.PITCH_METRICS`,
+    which :data:`TERMS` names); everything but :meth:`init` and :meth:`vector_field`
+    is forwarded to the closed loop (:class:`~jaxfc.system.AbstractWrappedSystem`).
 
     Attributes:
-        loop: the closed loop (:class:`~jaxfc.closed_loop.PitchClosedLoop`).
+        system: the closed loop (:class:`~jaxfc.closed_loop.PitchClosedLoop`).
         band: the smoothing band ``b`` as a fraction of the limit.
     """
 
-    loop: eqx.Module
+    system: PitchClosedLoop
     band: float = eqx.field(static=True, default=0.05)
-
-    @property
-    def sample_period(self) -> float:
-        return self.loop.sample_period
+    metrics: ClassVar[tuple[Metric, ...]] = PITCH_METRICS
 
     def init(self):
-        return {**self.loop.init(), "tuning": jnp.zeros(len(SURROGATE_INTEGRALS))}
-
-    def flight_constants(self):
-        return self.loop.flight_constants()
-
-    def frame_constants(self, t):
-        return self.loop.frame_constants(t)
-
-    def with_constants(self, constants) -> SurrogateLoop:
-        return eqx.tree_at(lambda s: s.loop, self, self.loop.with_constants(constants))
-
-    def at_sample(self, t, y, meas):
-        return self.loop.at_sample(t, y, meas)
-
-    def measure(self, t, y, noise):
-        return self.loop.measure(t, y, noise)
-
-    def sample_noise(self, key, num_frames: int):
-        return self.loop.sample_noise(key, num_frames)
+        return {**self.system.init(), "tuning": jnp.zeros(len(SURROGATE_INTEGRALS))}
 
     def vector_field(self, t, y, meas):
-        lp, act = self.loop, self.loop.actuator
+        lp, act = self.system, self.system.actuator
         dy = lp.vector_field(t, y, meas)
         delta = act.deflection(y["actuator"])
         seen = lp.autopilot_input(y, meas, t)
@@ -145,15 +131,6 @@ class SurrogateLoop(eqx.Module):
             ]
         )
         return dy
-
-    def peak_signals(self, t, y):
-        return self.loop.peak_signals(t, y)
-
-    def status(self, t, y):
-        return self.loop.status(t, y)
-
-    def record(self, t, y, meas):
-        return self.loop.record(t, y, meas)
 
 
 def case_terms(result, smooth: bool) -> dict:
@@ -377,7 +354,7 @@ class Objective:
         system = BatchedSystem(
             SurrogateLoop(loop, self.band),
             values,
-            lambda s, v: SurrogateLoop(apply(s.loop, v), s.band),
+            lambda s, v: SurrogateLoop(apply(s.system, v), s.band),
             n,
         )
         return simulate(system, keys, t_final, dt, solver, gradient=gradient, block=block)
