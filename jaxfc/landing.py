@@ -19,24 +19,26 @@ Signal flow::
 State ``y = {"plant" (12,), "actuator" (3, 2), "controller", "metrics" (4,)}``. Every
 surface the autopilot moves has a nonlinear second-order actuator with position, rate
 and acceleration limits (:class:`~jaxfc.actuators.SecondOrderActuator`, one per
-surface); the body flaps are held at the mixer's offset. :class:`LandingLoop`
-implements the system protocol of :func:`jaxfc.simulate.simulate`, so a case runs with
-the same frame scan as every other study, and a batch with
-:class:`~jaxfc.simulate.BatchedSystem`.
+surface); the body flaps are held at the mixer's offset. :class:`LandingLoop` is an
+:class:`~jaxfc.system.AbstractSystem`, so a case runs with the same frame scan as every
+other study, and a batch with :class:`~jaxfc.simulate.BatchedSystem`.
 
-**Metrics.** The simulator's running metrics mean, for this loop:
-``iae`` = integral of ``|alpha_c - alpha| + |phi_c - phi| + |beta|`` (rad s),
-``control_effort`` = integral of the sum of the surface magnitudes (rad s),
-``time_on_position_limit`` / ``time_on_rate_limit`` = time with any surface on its limit
-(s), ``peak_deflection`` = max surface magnitude, ``peak_alpha`` = max ``|alpha|``,
-``peak_deflection_rate`` = max surface rate, ``peak_attitude_error`` = max
-``|alpha_c - alpha|``, each over every integration step. :func:`table_metrics` adds the
-Table 4.2 quantities read off the per-frame history (steady-state bank error, max
-sideslip, signed max elevon and rudder deflections) and the pass/fail verdict.
+**Metrics** (:data:`LANDING_METRICS`, the loop's own declaration), each over every
+integration step: ``tracking_iae`` = integral of
+``|alpha_c - alpha| + |phi_c - phi| + |beta|`` (rad s), ``control_effort`` = integral of
+the sum of the three actuated surfaces' magnitudes (rad s), ``time_on_position_limit`` /
+``time_on_rate_limit`` = time with any of them on its limit (s),
+``peak_surface_deflection`` = max over the three of ``|delta_i|`` (rad),
+``peak_alpha`` = max ``|alpha|`` (rad), ``peak_surface_rate`` = max over the three of
+``|delta_dot_i|`` (rad/s), ``peak_alpha_error`` = max ``|alpha_c - alpha|`` (rad).
+:func:`table_metrics` adds the Table 4.2 quantities read off the per-frame history
+(steady-state bank error, max sideslip, signed max elevon and rudder deflections) and
+the pass/fail verdict.
 
-**Divergence is a result.** A case whose alpha leaves the aerodynamic model's envelope,
-or whose alpha error, bank error or sideslip exceeds its limit, or whose state stops
-being finite, is flagged (``Status``) and frozen; the rest of the batch flies on.
+**Divergence is a result** (:data:`LANDING_STATUS_CHECKS`). A case whose state stops
+being finite, or whose alpha leaves the aerodynamic model's envelope, or whose alpha
+error, bank error or sideslip exceeds its limit, is flagged (``Status``, in that order
+of priority) and frozen; the rest of the batch flies on.
 """
 
 from __future__ import annotations
@@ -44,7 +46,7 @@ from __future__ import annotations
 import functools
 import tomllib
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, ClassVar
 
 import equinox as eqx
 import jax
@@ -69,10 +71,19 @@ from .config import (
 )
 from .controllers.rlv_mrac import RLVAdaptiveAutopilot, channel_poles
 from .linalg import solve_lyapunov
-from .metrics import LIMIT_TOLERANCE, Status
 from .plants.rlv import RLVPlant, Wind
 from .schedule import Schedule
 from .simulate import BatchedSystem, frame_counts, simulate
+from .system import (
+    LIMIT_TOLERANCE,
+    NON_FINITE,
+    AbstractSystem,
+    Metric,
+    Status,
+    StatusCheck,
+    first_failure,
+    integral_metrics,
+)
 from .trim import lateral_directional_model, short_period_model, trim
 from .vehicles.hl20 import (
     ControlMixer,
@@ -85,6 +96,8 @@ __all__ = [
     "ACTUATED_SURFACES",
     "CONTROLLERS",
     "GustTrain",
+    "LANDING_METRICS",
+    "LANDING_STATUS_CHECKS",
     "LandingConfig",
     "LandingLoop",
     "build_landing",
@@ -143,8 +156,43 @@ class GustTrain(eqx.Module):
 # Closed loop
 # --------------------------------------------------------------------------------------
 
+# ``alpha_c, phi_c`` the guidance commands, ``alpha, beta`` the air-data angles, ``phi``
+# the bank angle; ``delta_i`` the three actuated surfaces (ACTUATED_SURFACES), ``L_i``
+# and ``R_i`` their position and rate limits (less LIMIT_TOLERANCE of them).
+LANDING_METRICS = (
+    Metric(
+        "tracking_iae",
+        "integral",
+        "rad s",
+        "deg s",
+        True,
+        "integral of |alpha_c - alpha| + |phi_c - phi| + |beta|",
+    ),
+    Metric("control_effort", "integral", "rad s", "deg s", True, "integral of sum_i |delta_i|"),
+    Metric("time_on_position_limit", "integral", "s", "s", False, "time with any |delta_i| >= L_i"),
+    Metric("time_on_rate_limit", "integral", "s", "s", False, "time with any |delta_dot_i| >= R_i"),
+    Metric("peak_surface_deflection", "peak", "rad", "deg", True, "max of max_i |delta_i|"),
+    Metric("peak_alpha", "peak", "rad", "deg", True, "max |alpha|"),
+    Metric("peak_surface_rate", "peak", "rad/s", "deg/s", True, "max of max_i |delta_dot_i|"),
+    Metric("peak_alpha_error", "peak", "rad", "deg", True, "max |alpha_c - alpha|"),
+)
+"""The landing loop's metrics: the integrands of its ``"metrics"`` state and its peak
+signals, in this order."""
 
-class LandingLoop(eqx.Module):
+LANDING_STATUS_CHECKS = (
+    NON_FINITE,
+    StatusCheck(
+        Status.ANGLE_OF_ATTACK_EXCEEDED, "alpha left the aerodynamic envelope alpha_limits"
+    ),
+    StatusCheck(
+        Status.ATTITUDE_ERROR_EXCEEDED,
+        "|alpha_c - alpha| > max_alpha_error, |phi_c - phi| > max_bank_error or |beta| > max_beta",
+    ),
+)
+"""The landing loop's frame-end checks, in priority order."""
+
+
+class LandingLoop(AbstractSystem):
     """6-DoF plant + mixer + surface actuators + MIMO MRAC + guidance + gusts.
 
     Attributes:
@@ -159,7 +207,13 @@ class LandingLoop(eqx.Module):
         alpha_limits: ``(2,)`` rad; leaving this envelope is a divergence.
         max_alpha_error, max_bank_error, max_beta: rad; exceeding one is a divergence.
         sample_period: static, s: the autopilot's frame.
+
+    It is an :class:`~jaxfc.system.AbstractSystem` with the metrics
+    :data:`LANDING_METRICS` and the status checks :data:`LANDING_STATUS_CHECKS`.
     """
+
+    metrics: ClassVar[tuple[Metric, ...]] = LANDING_METRICS
+    status_checks: ClassVar[tuple[StatusCheck, ...]] = LANDING_STATUS_CHECKS
 
     plant: RLVPlant
     mixer: ControlMixer
@@ -175,7 +229,7 @@ class LandingLoop(eqx.Module):
     max_beta: Scalar
     sample_period: float = eqx.field(static=True)
 
-    # -- protocol of jaxfc.simulate ----------------------------------------------------
+    # -- jaxfc.system.AbstractSystem ---------------------------------------------------
 
     def init(self) -> PyTree[Array]:
         x0 = self.initial_state
@@ -185,7 +239,7 @@ class LandingLoop(eqx.Module):
             "plant": x0,
             "actuator": jnp.zeros((3, 2)),
             "controller": self.autopilot.init(x_lon, x_lat),
-            "metrics": jnp.zeros(4),
+            "metrics": jnp.zeros(len(integral_metrics(self.metrics))),
         }
 
     def sample_noise(self, key, num_frames: int):
@@ -199,9 +253,6 @@ class LandingLoop(eqx.Module):
         airspeed, alpha, beta = self.plant.air_data(x, self.gusts(t))
         qbar = 0.5 * self.plant.atmosphere.density(x[11]) * airspeed**2
         return jnp.concatenate([x, jnp.stack([alpha, beta, qbar])])
-
-    def at_sample(self, t: Scalar, y, meas):
-        return y
 
     def commands(self, t: Scalar) -> Float[Array, " 2"]:
         """``(alpha_c, phi_c)``, rad."""
@@ -241,7 +292,7 @@ class LandingLoop(eqx.Module):
         on_rate = jnp.any(
             jnp.abs(self.surface_rates(y)) >= self.actuators.rate_limit * (1 - LIMIT_TOLERANCE)
         )
-        metrics_dot = jnp.stack(
+        metrics_dot = jnp.stack(  # the integrands of LANDING_METRICS, in order
             [
                 jnp.abs(cmd[0] - alpha) + jnp.abs(cmd[1] - x[6]) + jnp.abs(beta),
                 jnp.sum(jnp.abs(act)),
@@ -264,7 +315,8 @@ class LandingLoop(eqx.Module):
         return jnp.stack([alpha, cmd[0] - alpha, cmd[1] - x[6], beta])
 
     def peak_signals(self, t: Scalar, y) -> Float[Array, " 4"]:
-        """``[max |surface|, |alpha|, max |surface rate|, |alpha_c - alpha|]``."""
+        """``[max_i |delta_i|, |alpha|, max_i |delta_dot_i|, |alpha_c - alpha|]`` (rad,
+        rad/s), the peak metrics of :data:`LANDING_METRICS` in order."""
         err = self.errors(t, y)
         return jnp.stack(
             [
@@ -276,18 +328,18 @@ class LandingLoop(eqx.Module):
         )
 
     def status(self, t: Scalar, y) -> Array:
-        """:class:`~jaxfc.metrics.Status`: alpha envelope, then the error limits, then NaN."""
-        finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(v)) for v in jax.tree.leaves(y)]))
+        """The :class:`~jaxfc.system.Status` code of ``y`` (int32), by
+        :data:`LANDING_STATUS_CHECKS`: non-finite, then the alpha envelope, then the error
+        limits."""
         alpha, e_alpha, e_phi, beta = self.errors(t, y)
-        out_of_envelope = (alpha < self.alpha_limits[0]) | (alpha > self.alpha_limits[1])
-        lost = (
-            (jnp.abs(e_alpha) > self.max_alpha_error)
+        exceeded = {
+            Status.ANGLE_OF_ATTACK_EXCEEDED: (alpha < self.alpha_limits[0])
+            | (alpha > self.alpha_limits[1]),
+            Status.ATTITUDE_ERROR_EXCEEDED: (jnp.abs(e_alpha) > self.max_alpha_error)
             | (jnp.abs(e_phi) > self.max_bank_error)
-            | (jnp.abs(beta) > self.max_beta)
-        )
-        code = jnp.where(lost, Status.ATTITUDE_ERROR_EXCEEDED, Status.OK)
-        code = jnp.where(out_of_envelope, Status.ANGLE_OF_ATTACK_EXCEEDED, code)
-        return jnp.where(finite, code, Status.NON_FINITE).astype(jnp.int32)
+            | (jnp.abs(beta) > self.max_beta),
+        }
+        return first_failure(y, self.status_checks, exceeded)
 
     def record(self, t: Scalar, y, meas) -> dict[str, Array]:
         """Signals for time histories (SI)."""
@@ -738,6 +790,9 @@ def _steady_windows(times: np.ndarray, command: np.ndarray, settle: float) -> np
 def table_metrics(cfg: LandingConfig, result, index: int | None = None) -> dict[str, Any]:
     """Table 4.2 quantities of one case (degrees, seconds) and its verdict.
 
+    The maximum alpha error, the times on the limits and the peak surface rate are the
+    loop's metrics (:data:`LANDING_METRICS`); the rest is read off the per-frame history.
+
     Args:
         cfg: the config (settling time, surface limits are read from the loop's run).
         result: a :class:`~jaxfc.simulate.SimulationResult` (batched: give ``index``).
@@ -768,7 +823,7 @@ def table_metrics(cfg: LandingConfig, result, index: int | None = None) -> dict[
         "passed": bool(ok),
         "status": status.reason,
         "fail_time_s": fail_time,
-        "max_alpha_error_deg": float(np.degrees(metrics["peak_attitude_error"])),
+        "max_alpha_error_deg": float(np.degrees(metrics["peak_alpha_error"])),
         "steady_bank_error_deg": (
             float(np.degrees(e_phi[steady].max())) if steady.any() else float("nan")
         ),
@@ -777,7 +832,7 @@ def table_metrics(cfg: LandingConfig, result, index: int | None = None) -> dict[
         "max_rudder_deg": signed_peak(rudder),
         "time_on_position_limit_s": metrics["time_on_position_limit"],
         "time_on_rate_limit_s": metrics["time_on_rate_limit"],
-        "peak_surface_rate_deg_s": float(np.degrees(metrics["peak_deflection_rate"])),
+        "peak_surface_rate_deg_s": float(np.degrees(metrics["peak_surface_rate"])),
         "final_altitude_m": float(h["altitude"][flown][-1]),
         "final_airspeed_m_s": float(h["airspeed"][flown][-1]),
     }

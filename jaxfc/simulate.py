@@ -1,15 +1,17 @@
 """Fixed-step simulation of a closed loop with a sampled-data autopilot, with diffrax.
 
-The autopilot samples its sensors every ``sample_period``; the time axis is cut into
-frames of that length. Each frame: take the held measurement (state + that frame's
-noise), then integrate the continuous vector field across the frame with a fixed-step
-diffrax solver (``dt`` divides the frame), tracking running maxima at every step. A
-``lax.scan`` runs the frames.
+The closed loop is an :class:`~jaxfc.system.AbstractSystem`. The autopilot samples its
+sensors every ``sample_period``; the time axis is cut into frames of that length. Each
+frame: take the held measurement (state + that frame's noise), then integrate the
+continuous vector field across the frame with a fixed-step diffrax solver (``dt``
+divides the frame), tracking running maxima at every step. A ``lax.scan`` runs the
+frames.
 
 Divergence is a result, not an error: after each frame the state is checked (finite,
-attitude error and angle of attack within their limits); the first failure records its
-:class:`~jaxfc.metrics.Status` and time and freezes the state, so one bad case never
-stops or poisons a batch.
+attitude error and angle of attack within their limits: the system's status checks);
+the first failure records its :class:`~jaxfc.system.Status` and time and freezes the
+state, so one bad case never stops or poisons a batch. The metrics returned are the ones
+the system declares (:attr:`~jaxfc.system.AbstractSystem.metrics`).
 
 Why a fixed step: saturations, a sampled measurement and held noise make the vector
 field non-smooth, so adaptive step control buys little, and a shared time grid is what
@@ -29,7 +31,13 @@ import jax.numpy as jnp
 from jaxtyping import Array, PRNGKeyArray
 
 from .linalg import _contract
-from .metrics import INTEGRAL_METRICS, PEAK_METRICS
+from .system import (
+    AbstractSystem,
+    Metric,
+    StatusCheck,
+    integral_metrics,
+    peak_metrics,
+)
 
 __all__ = [
     "SimulationResult",
@@ -121,8 +129,9 @@ class SimulationResult(eqx.Module):
     """What one (or, under vmap, each) simulated case returns.
 
     Attributes:
-        metrics: name -> value in SI units (see :mod:`jaxfc.metrics`).
-        status: int32 :class:`~jaxfc.metrics.Status` code.
+        metrics: name -> value in SI units, for each metric the system declares
+            (:attr:`~jaxfc.system.AbstractSystem.metrics`): the integrals, then the peaks.
+        status: int32 :class:`~jaxfc.system.Status` code.
         fail_time: time (s) of the first failure, ``nan`` if none.
         history: name -> per-frame samples (``"t"`` included), or ``None``.
         final_state: the system's state at ``t_final`` (frozen at a failure), for parts
@@ -165,7 +174,7 @@ def frame_counts(t_final: float, dt: float, sample_period: float) -> tuple[int, 
 
 
 def simulate(
-    system: Any,
+    system: AbstractSystem,
     key: PRNGKeyArray,
     t_final: float,
     dt: float,
@@ -177,9 +186,8 @@ def simulate(
     """Simulate one case of ``system`` (e.g. a :class:`~jaxfc.closed_loop.PitchClosedLoop`).
 
     Args:
-        system: provides ``init``, ``vector_field(t, y, meas)``, ``measure``,
-            ``sample_noise``, ``peak_signals``, ``status``, ``record`` and
-            ``sample_period``.
+        system: an :class:`~jaxfc.system.AbstractSystem` (or a :class:`BatchedSystem`
+            of them); the result's metrics are the ones it declares.
         key: PRNG key for this case's sensor noise.
         t_final: horizon (s), a whole number of frames.
         dt: integration step (s), dividing the sample period.
@@ -212,6 +220,11 @@ def simulate(
     Jit it with ``t_final``, ``dt``, ``solver``, ``save_history``, ``gradient`` and
     ``block`` static.
     """
+    if not isinstance(system, AbstractSystem):
+        raise TypeError(
+            f"simulate: {type(system).__name__} is not a jaxfc.system.AbstractSystem; a "
+            "system implements that protocol and declares its metrics and status checks"
+        )
     if gradient is not None and gradient not in GRADIENT_MODES:
         raise ValueError(
             f"gradient = {gradient!r} unknown; use None or one of {', '.join(GRADIENT_MODES)}"
@@ -235,12 +248,12 @@ def simulate(
         return r.first(1)
     if batch:
         system = system.case_last()  # inside the solve a batch is laid out case-last
-    if hasattr(system, "flight_constants"):
-        # What stays the same all flight long (e.g. MRAC's P), computed once.
-        system = system.with_constants(system.flight_constants())
+    # What stays the same all flight long (e.g. MRAC's P), computed once (None: nothing).
+    system = system.with_constants(system.flight_constants())
     noise = system.sample_noise(key, num_frames)
     frames = jnp.arange(num_frames, dtype=jnp.result_type(float))
     y0 = system.init()
+    integrals, peak_decl = _declared(system, y0, batch)
     # Each frame is solved over its own time, 0 to frame (static), from the frame's start
     # time ``args[0]``: with traced end points diffrax checks their order at run time, by
     # a host callback, which is a call XLA's CPU backend cannot compile into the loop.
@@ -259,11 +272,8 @@ def simulate(
         y, peaks, status, fail_time = carry
         k, frame_noise = inputs
         t0 = k * frame
-        if hasattr(system, "frame_constants"):
-            # What varies slowly (e.g. a scheduled MRAC's P(t)): solved once per frame.
-            frozen = system.with_constants(system.frame_constants(t0))
-        else:
-            frozen = system
+        # What varies slowly (e.g. a scheduled MRAC's P(t)): solved once per frame.
+        frozen = system.with_constants(system.frame_constants(t0))
         meas = frozen.measure(t0, y, frame_noise)
         y = frozen.at_sample(t0, y, meas)
         term = diffrax.ODETerm(lambda t, y, args: frozen.vector_field(args[0] + t, y, args[1]))
@@ -304,7 +314,7 @@ def simulate(
         one_frame = jax.checkpoint(one_frame)
     carry0 = (
         y0,
-        jnp.zeros((len(PEAK_METRICS), *batch)),
+        jnp.zeros((len(peak_decl), *batch)),
         jnp.zeros(batch, jnp.int32),
         jnp.full(batch, jnp.nan),
     )
@@ -316,14 +326,37 @@ def simulate(
         (y_final, peaks, status, fail_time), history = jax.lax.scan(
             one_frame, carry0, (frames, noise)
         )
-    metrics = {name: y_final["metrics"][i] for i, name in enumerate(INTEGRAL_METRICS)}
-    metrics.update({name: peaks[i] for i, name in enumerate(PEAK_METRICS)})
+    metrics = {m.name: y_final["metrics"][i] for i, m in enumerate(integrals)}
+    metrics.update({m.name: peaks[i] for i, m in enumerate(peak_decl)})
     if batch:
         # Back to case-first: (frames, ..., case) -> (case, frames, ...); "t" is per frame.
         if history is not None:
             history = {k: v if k == "t" else jnp.moveaxis(v, -1, 0) for k, v in history.items()}
         y_final = jax.tree_util.tree_map(lambda a: jnp.moveaxis(a, -1, 0), y_final)
     return SimulationResult(metrics, status, fail_time, history, y_final)
+
+
+def _declared(system: AbstractSystem, y0, batch: tuple[int, ...]):
+    """``(integral metrics, peak metrics)`` of the system's declaration, checked against
+    its state and peak signals (shapes only: nothing is computed)."""
+    declared = system.metrics
+    names = [m.name for m in declared]
+    if len(set(names)) != len(names):
+        raise ValueError(f"{type(system).__name__}: metric names declared twice: {names}")
+    integrals, peaks = integral_metrics(declared), peak_metrics(declared)
+    n_int = y0["metrics"].shape[0] if isinstance(y0, dict) and "metrics" in y0 else 0
+    if n_int != len(integrals):
+        raise ValueError(
+            f"{type(system).__name__}: its state's metrics vector holds {n_int} integrals, "
+            f"the system declares {len(integrals)} ({[m.name for m in integrals]})"
+        )
+    signals = jax.eval_shape(system.peak_signals, jnp.zeros(()), y0).shape
+    if signals != (len(peaks), *batch):
+        raise ValueError(
+            f"{type(system).__name__}: peak_signals has shape {signals}, the system "
+            f"declares {len(peaks)} peaks ({[m.name for m in peaks]})"
+        )
+    return integrals, peaks
 
 
 def _stepped_frame(term, solver, y, args, frame: float, dt: float, steps: int):
@@ -410,7 +443,7 @@ class RunningPeaks(diffrax.AbstractWrappedSolver):
         return self.solver.func(terms, t0, y0, args)
 
 
-class BatchedSystem(eqx.Module):
+class BatchedSystem(AbstractSystem):
     """A batch of cases presented to :func:`simulate` as ONE system.
 
     Case ``i`` is ``apply(base, params_i)``: ``base`` is one closed loop (unbatched),
@@ -432,9 +465,16 @@ class BatchedSystem(eqx.Module):
     and writes as a whole vector; case-first, every component is a strided column and XLA
     adds copies and gathers (``benchmarks/bench_vector_field.py`` measures both).
     Parameters and keys are always case-first.
+
+    It is an :class:`~jaxfc.system.AbstractSystem` whose declarations (metrics, status
+    checks, sample period) are those of ``base``, but not an
+    :class:`~jaxfc.system.AbstractWrappedSystem`: none of its methods forwards to the
+    base, each maps it over the cases. A forwarding default inherited for a method added
+    to the protocol later would hand the batch's state to one case's method; as an
+    ``AbstractSystem`` it cannot be instantiated until that method is written for a batch.
     """
 
-    base: Any
+    base: AbstractSystem
     params: Any
     apply: Callable = eqx.field(static=True)
     size: int = eqx.field(static=True)
@@ -461,6 +501,14 @@ class BatchedSystem(eqx.Module):
     def sample_period(self) -> float:
         return self.base.sample_period
 
+    @property
+    def metrics(self) -> tuple[Metric, ...]:
+        return self.base.metrics
+
+    @property
+    def status_checks(self) -> tuple[StatusCheck, ...]:
+        return self.base.status_checks
+
     def _case(self, p, constants):
         case = self.apply(self.base, p)
         return case if constants is None else case.with_constants(constants)
@@ -476,14 +524,10 @@ class BatchedSystem(eqx.Module):
 
     def flight_constants(self):
         """Each case's per-flight constants, case-first (``None`` if a case has none)."""
-        if not hasattr(self.base, "flight_constants"):
-            return None
         return jax.vmap(lambda p: self.apply(self.base, p).flight_constants())(self.params)
 
     def frame_constants(self, t):
         """Each case's per-frame constants at ``t``, case-first (``None`` if none)."""
-        if not hasattr(self.base, "frame_constants"):
-            return None
         return jax.vmap(lambda p, c: self._case(p, c).frame_constants(t))(
             self.params, self.constants
         )
