@@ -37,5 +37,7 @@ from .sensors import PitchSensors as PitchSensors
 from .simulate import BatchedSystem as BatchedSystem
 from .simulate import SimulationResult as SimulationResult
 from .simulate import simulate as simulate
+from .system import AbstractSystem as AbstractSystem
+from .system import AbstractWrappedSystem as AbstractWrappedSystem
 
 __version__ = "0.1.0"

@@ -135,7 +135,7 @@ class StatusCheck:
     reason: str
 
 
-NON_FINITE = StatusCheck(Status.NON_FINITE, "state became NaN or infinite")
+NON_FINITE = StatusCheck(Status.NON_FINITE, Status.NON_FINITE.reason)
 """The check every system makes first: a non-finite state is flagged, whatever else."""
 
 
@@ -189,6 +189,11 @@ class AbstractSystem(eqx.Module):
     abstract-or-final rule, a concrete system is not subclassed again: share code through
     an abstract base or a wrapper (:class:`AbstractWrappedSystem`).
 
+    Everything is in SI units (rad, rad/s, s, m, Pa). ``y`` is the system's state, a PyTree
+    of arrays; ``meas`` the measurement held over the current frame; ``t`` the flight time
+    (s). Under :class:`~jaxfc.simulate.BatchedSystem` every method is the one-case method
+    mapped over the cases.
+
     Attributes:
         sample_period: the autopilot frame (s), static: a field or a property.
         metrics: the declared metrics (:class:`Metric`), a class attribute.
@@ -202,71 +207,62 @@ class AbstractSystem(eqx.Module):
 
     @abc.abstractmethod
     def init(self) -> PyTree[Array]:
-        """The state ``y0`` at ``t = 0``: a PyTree of arrays, SI units, holding
-        ``"metrics"``, the integral metrics' zeros ``(len(integral_metrics(metrics)),)``
-        when the system declares any.
+        """The state ``y0`` at ``t = 0``, SI units.
 
-        Returns:
-            the initial state.
+        It holds ``"metrics"``, the zeros of the integral metrics
+        ``(len(integral_metrics(metrics)),)``, when the system declares any.
         """
 
     @abc.abstractmethod
     def sample_noise(self, key: PRNGKeyArray, num_frames: int) -> PyTree[Array]:
-        """The sensor noise of a whole flight, drawn at once.
+        """The sensor noise of a whole flight, drawn at once before it.
+
+        A PyTree whose leaves have a leading axis of ``num_frames``: frame ``k`` gets the
+        slice ``k`` as the ``noise`` of :meth:`measure`. A system without noise returns
+        e.g. ``jnp.zeros((num_frames, 0))``.
 
         Args:
             key: this case's PRNG key.
-            num_frames: the number of autopilot frames of the flight.
-
-        Returns:
-            a PyTree whose leaves have a leading axis of ``num_frames``; frame
-            ``k`` receives the slice ``k`` as the ``noise`` of :meth:`measure` (a system
-            without noise returns e.g. ``jnp.zeros((num_frames, 0))``).
+            num_frames: the flight's number of autopilot frames.
         """
 
     @abc.abstractmethod
     def measure(self, t: Scalar, y: PyTree[Array], noise: PyTree[Array]) -> PyTree[Array]:
-        """The sampled measurement, held over the frame that starts at ``t``.
+        """The sampled measurement ``meas`` (SI, e.g. ``(theta_m, rate_m)`` in rad and
+        rad/s), held over the frame that starts at ``t`` and passed to
+        :meth:`at_sample`, :meth:`vector_field` and :meth:`record`.
 
         Args:
             t: the frame's start time (s).
             y: the state at ``t``.
             noise: this frame's slice of :meth:`sample_noise`.
-
-        Returns:
-            ``meas``, SI units (e.g. ``(theta_m, rate_m)`` in rad, rad/s), passed
-            to :meth:`at_sample`, :meth:`vector_field` and :meth:`record` over the frame.
         """
 
     def at_sample(self, t: Scalar, y: PyTree[Array], meas: PyTree[Array]) -> PyTree[Array]:
-        """The discrete part of a frame, applied once at its start ``t`` after
-        :meth:`measure` (e.g. an estimator's measurement update).
-
-        Returns:
-            the state the frame's integration starts from; ``y`` itself by
-            default (no discrete update).
-        """
+        """The discrete part of a frame (e.g. an estimator's measurement update), applied
+        once at the frame's start ``t`` (s) after :meth:`measure`: the state the frame's
+        integration starts from. By default ``y`` itself (no discrete update)."""
         return y
 
     @abc.abstractmethod
     def vector_field(self, t: Scalar, y: PyTree[Array], meas: PyTree[Array]) -> PyTree[Array]:
-        """``dy/dt`` at time ``t`` (s) with the measurement ``meas`` held.
+        """``dy/dt``: a PyTree of the structure of ``y``, in the state's units per second.
 
-        Returns:
-            a PyTree of the structure of ``y``, in the state's units per second;
-            its ``"metrics"`` entry holds the integrands of the integral metrics, in declared
-            order (e.g. ``|u_c - theta|`` in rad for an IAE in rad s).
+        Its ``"metrics"`` entry holds the integrands of the integral metrics in declared
+        order (e.g. ``|u_c - theta|`` in rad for an IAE in rad s).
+
+        Args:
+            t: the time (s), inside the frame.
+            y: the state at ``t``.
+            meas: the frame's held measurement.
         """
 
     @abc.abstractmethod
     def peak_signals(self, t: Scalar, y: PyTree[Array]) -> Float[Array, " peaks"]:
-        """The signals whose running maxima are the peak metrics, at time ``t`` (s).
-
-        Returns:
-            ``(len(peak_metrics(metrics)),)`` non-negative magnitudes in SI units
-            (e.g. ``|delta|`` in rad), in declared order. Non-finite entries count as 0; the
-            state's status flags a diverging case.
-        """
+        """The signals whose running maxima over every integration step are the peak
+        metrics: ``(len(peak_metrics(metrics)),)`` non-negative magnitudes in SI units
+        (e.g. ``|delta|`` in rad), in declared order, at time ``t`` (s) and state ``y``.
+        Non-finite entries count as 0 (the status flags a diverging case)."""
 
     @abc.abstractmethod
     def status(self, t: Scalar, y: PyTree[Array]) -> Int[Array, ""]:
@@ -276,11 +272,9 @@ class AbstractSystem(eqx.Module):
 
     @abc.abstractmethod
     def record(self, t: Scalar, y: PyTree[Array], meas: PyTree[Array]) -> dict[str, Array]:
-        """Signals for the per-frame time histories, at a frame's start ``t`` (s), SI.
-
-        Returns:
-            name -> array (``"t"`` is added by ``simulate``).
-        """
+        """The signals of the per-frame time histories (name -> array, SI units) at a
+        frame's start ``t`` (s), with its state ``y`` and held measurement ``meas``;
+        :func:`~jaxfc.simulate.simulate` adds ``"t"``."""
 
     def flight_constants(self) -> PyTree[Array] | None:
         """What stays the same all flight long and costs more than reading it (e.g. MRAC's
@@ -296,7 +290,7 @@ class AbstractSystem(eqx.Module):
 
     def with_constants(self, constants: PyTree[Array] | None) -> "AbstractSystem":
         """The system using ``constants`` (from :meth:`flight_constants` or
-        :meth:`frame_constants`); itself by default, and for ``None``."""
+        :meth:`frame_constants`); by default, and for ``None``, the system itself."""
         return self
 
 
