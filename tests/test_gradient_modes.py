@@ -1,9 +1,13 @@
-"""The gradient modes of a flight (jaxfc.simulate, "Differentiating a flight"): forward
-and block-rematerialised reverse mode give the same gradient, the stepped flight is the
-simulated flight to float32 rounding, and bad modes are refused before anything is
-traced. (Forward mode, which "auto" picks for the few tunables there, is checked against
-float64 central differences in test_tuning.py.)"""
+"""The gradient modes of a flight (jaxfc.simulate, "Differentiating a flight"): on a small
+sampled-data loop every mode gives the gradient of the flight differentiated as it is
+flown (diffrax's own adjoint of each frame's solve), to float32 rounding, and its float64
+central difference; on the chapter-2 adaptive loop the two modes that "auto" picks
+(forward, and reverse with each frame rematerialised) agree; the stepped flight is the
+simulated flight to float32 rounding; bad modes are refused before anything is traced.
+(Forward mode on the tuning problem is checked against float64 central differences in
+test_tuning.py.)"""
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -11,7 +15,8 @@ import pytest
 
 from jaxfc.build import build_closed_loop
 from jaxfc.config import ConfigError, load_config
-from jaxfc.simulate import BatchedSystem, nearest_divisor, simulate
+from jaxfc.simulate import GRADIENT_MODES, BatchedSystem, nearest_divisor, simulate
+from jaxfc.system import NON_FINITE, AbstractSystem, Metric, first_failure
 from jaxfc.tuning import (
     FORWARD_MAX_TUNABLES,
     Objective,
@@ -45,19 +50,95 @@ def _problem(mode, block=None, cases=2):
     )
 
 
-# Each reverse-mode program is a long compile: the suite compares forward mode with
-# block-rematerialised reverse mode (the two that "auto" picks); "reverse" and
-# "reverse_store" differ from "reverse_block" only in where jax.checkpoint stands and are
-# compared by benchmarks/bench_gradient.py.
-COMPARED = ("forward", "reverse_block")
+# The two modes "auto" picks (FORWARD_MAX_TUNABLES), compared on the adaptive loop; every
+# mode is compared on the small loop below, whose programs compile in seconds.
+COMPARED = ("forward", "reverse")
+
+
+class _SampledLag(AbstractSystem):
+    """``x' = -a x + k (r(t) - x_held)``, ``r = sin t``, ``x(0) = 1``, the held ``x`` sampled
+    every 10 ms: a sampled-data loop with an integral metric (IAE) and a peak (``|x|``)."""
+
+    metrics = (
+        Metric("iae", "integral", "s", "s", False, "integral of |r - x|"),
+        Metric("peak_x", "peak", "-", "-", False, "max |x|"),
+    )
+    status_checks = (NON_FINITE,)
+    gain: jax.Array
+    pole: jax.Array
+    sample_period: float = eqx.field(static=True, default=0.01)
+
+    def init(self):
+        return {"x": jnp.ones_like(self.gain), "metrics": jnp.zeros(1, self.gain.dtype)}
+
+    def sample_noise(self, key, num_frames):
+        return jnp.zeros((num_frames, 0))
+
+    def measure(self, t, y, noise):
+        return y["x"]
+
+    def vector_field(self, t, y, meas):
+        error = jnp.sin(t) - y["x"]
+        dx = -self.pole * y["x"] + self.gain * (jnp.sin(t) - meas)
+        return {"x": dx, "metrics": jnp.abs(error)[None]}
+
+    def peak_signals(self, t, y):
+        return jnp.abs(y["x"])[None]
+
+    def status(self, t, y):
+        return first_failure(y, self.status_checks, {})
+
+    def record(self, t, y, meas):
+        return {"x": y["x"]}
+
+
+def _lag_objective(gradient, dtype=jnp.float32):
+    """``(gain, pole) -> IAE + peak`` of two cases over 0.5 s (50 frames of 5 steps)."""
+
+    def value(params):
+        cases = [_SampledLag(params[0] * s, params[1]) for s in (1.0, 1.5)]
+        r = simulate(
+            BatchedSystem.stacked(cases),
+            jax.random.split(jax.random.key(0), 2),
+            0.5,
+            0.002,
+            gradient=gradient,
+        )
+        return jnp.sum(r.metrics["iae"] + r.metrics["peak_x"])
+
+    return value, jnp.array([2.0, 0.5], dtype)
+
+
+def test_every_mode_gives_the_gradient_of_the_flight_as_flown():
+    value, params = _lag_objective(None)
+    flown = jax.jit(jax.grad(value))(params)
+    assert np.all(np.abs(flown) > 1e-3), "a zero gradient would prove nothing"
+    for mode in GRADIENT_MODES:
+        v, _ = _lag_objective(mode)
+        diff = jax.jacfwd if mode == "forward" else jax.grad
+        grad = jax.jit(diff(v))(params)
+        np.testing.assert_allclose(grad, flown, rtol=1e-4, err_msg=mode)
+
+
+def test_the_reverse_mode_gradient_is_the_float64_central_difference():
+    with jax.enable_x64(True):
+        value, params = _lag_objective("reverse", jnp.float64)
+        grad = np.asarray(jax.jit(jax.grad(value))(params))
+        f = jax.jit(value)
+        h = 1e-6
+        central = [
+            (float(f(params.at[i].add(h))) - float(f(params.at[i].add(-h)))) / (2 * h)
+            for i in range(params.shape[0])
+        ]
+    np.testing.assert_allclose(grad, central, rtol=1e-6)
 
 
 @pytest.fixture(scope="module")
 def gradients():
-    """``mode -> (value, gradient)`` on the same two cases (block of 6 frames)."""
+    """``mode -> (value, gradient)`` on the same two cases."""
     out = {}
     for mode in COMPARED:
-        problem = _problem(mode, block=6)
+        problem = _problem(mode)
         z = problem.space.initial(problem.loop)
         (value, _), grad = problem.value_and_grad(z)
         out[mode] = (float(value), jax.tree_util.tree_map(np.asarray, grad))
@@ -66,7 +147,7 @@ def gradients():
 
 def test_forward_and_reverse_mode_give_the_same_gradient(gradients):
     value, grad = gradients["forward"]
-    ref_value, ref = gradients["reverse_block"]
+    ref_value, ref = gradients["reverse"]
     assert value == pytest.approx(ref_value, rel=1e-6)
     for name in NAMES:
         scale = np.max(np.abs(ref[name]))

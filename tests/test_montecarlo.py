@@ -366,44 +366,54 @@ def test_flexible_study_case_is_bit_for_bit_the_same_alone_and_in_a_chunk():
     assert alone[1][0] == chunk[1][3]
 
 
-FLEX_DEVICES = """
+FLEX_CHUNKS = """
+def flex_chunks(devices):
+    \"\"\"32 cases of the default study's loop over 2 s, in two chunks of 16 on ``devices``.\"\"\"
+    import numpy as np
+    from jaxfc.config import PROJECT_CONFIGS
+    from jaxfc.montecarlo import ChunkRunner
+    from jaxfc.studies import with_controller
+    from jaxfc.study_config import build_spec, load_study
+    study, base, controllers = load_study(
+        PROJECT_CONFIGS / "studies" / "default.toml", ["run.t_final_s=2.0"]
+    )
+    cfg = with_controller(base, controllers["Gain-scheduled PID"], save_history=False)
+    runner = ChunkRunner(cfg, build_spec(study), 16, 0, devices=devices)
+    assert len(runner.devices) == len(devices), runner.devices
+    runs = [runner.run(np.arange(i, i + 16)) for i in (0, 16)]
+    metrics = {k: np.concatenate([r[0][k] for r in runs]) for k in runs[0][0]}
+    status, values = (np.concatenate([r[j] for r in runs]) for j in (1, 3))
+    return {"status": status, "values": values, **metrics}
+"""
+
+# The same chunks in a process of N host devices: python -c FLEX_DEVICES N out.npz
+FLEX_DEVICES = FLEX_CHUNKS + """
 import sys, jax, numpy as np
 jax.config.update("jax_num_cpu_devices", int(sys.argv[1]))
-from jaxfc.config import PROJECT_CONFIGS
-from jaxfc.montecarlo import ChunkRunner
-from jaxfc.studies import with_controller
-from jaxfc.study_config import build_spec, load_study
-study, base, controllers = load_study(
-    PROJECT_CONFIGS / "studies" / "default.toml", ["run.t_final_s=2.0"]
-)
-cfg = with_controller(base, controllers["Gain-scheduled PID"], save_history=False)
-runner = ChunkRunner(cfg, build_spec(study), 16, 0)
-assert len(runner.devices) == int(sys.argv[1]), runner.devices
-runs = [runner.run(np.arange(i, i + 16)) for i in (0, 16)]
-metrics = {k: np.concatenate([r[0][k] for r in runs]) for k in runs[0][0]}
-status, values = (np.concatenate([r[j] for r in runs]) for j in (1, 3))
-np.savez(sys.argv[2], status=status, values=values, **metrics)
+import jaxfc  # before the device query below starts JAX's backend (jaxfc.xla_setup)
+np.savez(sys.argv[2], **flex_chunks(jax.local_devices()))
 """
 
 
 def test_flexible_study_is_bit_for_bit_the_same_on_one_and_two_devices(tmp_path):
     """The default study's loop (slosh, bending, sensor blend): 32 cases on one device and
     sharded over two agree to the bit. (One SPMD-partitioned program over both devices
-    already differed here in the last bits after 2 s of flight.)"""
-    out = {}
-    for n in (1, 2):
-        out[n] = tmp_path / f"dev{n}.npz"
-        env = dict(os.environ, JAX_PLATFORMS="cpu")
-        env.pop("XLA_FLAGS", None)  # the device count is set by jax_num_cpu_devices
-        subprocess.run(
-            [sys.executable, "-c", FLEX_DEVICES, str(n), str(out[n])],
-            check=True,
-            env=env,
-            timeout=300,
-        )
-    one, two = np.load(out[1]), np.load(out[2])
-    assert sorted(one.files) == sorted(two.files)
-    for name in one.files:
+    already differed here in the last bits after 2 s of flight.) One device is this
+    process's; two are a subprocess's, which sets its device count before JAX starts."""
+    import jax
+
+    out = tmp_path / "dev2.npz"
+    env = dict(os.environ, JAX_PLATFORMS="cpu")
+    env.pop("XLA_FLAGS", None)  # the device count is set by jax_num_cpu_devices
+    subprocess.run(
+        [sys.executable, "-c", FLEX_DEVICES, "2", str(out)], check=True, env=env, timeout=300
+    )
+    two = np.load(out)
+    namespace: dict = {}
+    exec(FLEX_CHUNKS, namespace)
+    one = namespace["flex_chunks"](jax.local_devices()[:1])
+    assert sorted(one) == sorted(two.files)
+    for name in two.files:
         assert one[name].tobytes() == two[name].tobytes(), name
 
 
