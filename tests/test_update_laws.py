@@ -633,3 +633,39 @@ def test_projected_actuator_model_stays_in_its_ellipse_for_any_command():
         f = np.asarray(f)
     assert f.max() <= 1.0 + 1e-3
     assert np.all(f.max(axis=0) > 0.9)  # both channels reach their limits
+
+
+def test_law_chains_are_walked_through_every_wrapper():
+    """``law_chain`` goes through every wrapper (dead zone, ellipsoidal and rectangular
+    projection) to the gradient law they modify, which the tuner reads ``Gamma`` from."""
+    from jaxfc.adaptation import AbstractWrappedLaw, RectangularProjectionLaw, law_chain
+    from jaxfc.tuning.parameters import _base_law, _law_of
+
+    base = QuadraticLaw(jnp.array([1.0, 2.0]))
+    box = RectangularProjectionLaw(base, -jnp.ones((2, 1)), jnp.ones((2, 1)), 0.1)
+    nested = DeadZone(ProjectionLaw(base, jnp.array([2.0]), 0.1), radius=1e-3, delta=0.5)
+    for law, kinds in ((box, (RectangularProjectionLaw, QuadraticLaw)),
+                       (nested, (DeadZone, ProjectionLaw, QuadraticLaw)), (base, (QuadraticLaw,))):
+        chain = list(law_chain(law))
+        assert tuple(type(w) for w in chain) == kinds
+        assert all(isinstance(w, AbstractWrappedLaw) for w in chain[:-1])
+        assert _base_law(law) is chain[-1] is base
+    assert _law_of(nested, ProjectionLaw) is nested.law
+    with pytest.raises(ValueError, match="has no ProjectionLaw"):
+        _law_of(box, ProjectionLaw)
+
+
+def test_a_wrapper_or_gradient_law_missing_its_declared_field_cannot_be_built():
+    from jaxfc.adaptation import AbstractGradientLaw, AbstractWrappedLaw
+
+    class NoLaw(AbstractWrappedLaw):
+        def derivative(self, gains, context):
+            return gains
+
+    class NoGamma(AbstractGradientLaw):
+        def direction(self, gains, context):
+            return gains
+
+    for cls, field in ((NoLaw, "law"), (NoGamma, "gamma")):
+        with pytest.raises(TypeError, match=field):
+            cls()

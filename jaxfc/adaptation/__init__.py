@@ -25,7 +25,9 @@ laws of the form ``Theta' = Gamma Y`` implement :class:`AbstractGradientLaw`. Re
 from .barrier import BarrierLaw as BarrierLaw
 from .base import AbstractGradientLaw as AbstractGradientLaw
 from .base import AbstractUpdateLaw as AbstractUpdateLaw
+from .base import AbstractWrappedLaw as AbstractWrappedLaw
 from .base import AdaptationContext as AdaptationContext
+from .base import law_chain as law_chain
 from .dead_zone import DeadZone as DeadZone
 from .dead_zone import dead_zone_modulation as dead_zone_modulation
 from .dead_zone import dead_zone_radius as dead_zone_radius

@@ -26,17 +26,26 @@ further update laws that wrap or replace the baseline; they read the instantaneo
 signals through one :class:`AdaptationContext`.
 """
 
-from __future__ import annotations
+# No ``from __future__ import annotations``: equinox reads the ``AbstractVar`` annotations
+# below when the classes are created, and a string annotation would make them plain fields.
 
 import abc
+from collections.abc import Iterator
 
 import equinox as eqx
 import jax.numpy as jnp
+from equinox import AbstractVar
 from jaxtyping import Array, Float
 
 from ..linalg import matmul, vecmat
 
-__all__ = ["AbstractGradientLaw", "AbstractUpdateLaw", "AdaptationContext"]
+__all__ = [
+    "AbstractGradientLaw",
+    "AbstractUpdateLaw",
+    "AbstractWrappedLaw",
+    "AdaptationContext",
+    "law_chain",
+]
 
 
 class AdaptationContext(eqx.Module):
@@ -78,6 +87,32 @@ class AbstractUpdateLaw(eqx.Module):
         """Time derivative of the adapted gains ``Theta`` (per second)."""
 
 
+class AbstractWrappedLaw(AbstractUpdateLaw):
+    """An update law that modifies another, :attr:`law`: ``Theta' = W(Theta, context,
+    law)`` (a dead zone scales it, a projection removes its outward part at the bound).
+
+    Wrappers compose (``DeadZone(ProjectionLaw(QuadraticLaw(...)))``);
+    :func:`law_chain` walks them from the outermost to the law they end in, so code that
+    looks for one law of a chain (a tuner reading ``Gamma`` or the projection bound)
+    needs no list of the wrapper types.
+
+    Attributes:
+        law: the wrapped update law.
+    """
+
+    law: AbstractVar[AbstractUpdateLaw]
+
+
+def law_chain(law: AbstractUpdateLaw) -> Iterator[AbstractUpdateLaw]:
+    """``law``, the law it wraps, the law that one wraps, ..., down to the law that wraps
+    none (an :class:`AbstractWrappedLaw` chain, outermost first)."""
+    while True:
+        yield law
+        if not isinstance(law, AbstractWrappedLaw):
+            return
+        law = law.law
+
+
 class AbstractGradientLaw(AbstractUpdateLaw):
     """A law of the form ``Theta' = Gamma Y(Theta, context)``, ``Gamma = diag(gamma)``.
 
@@ -86,7 +121,7 @@ class AbstractGradientLaw(AbstractUpdateLaw):
     the matching ``Gamma``-weighted normal that Lemma 3.1 requires.
     """
 
-    gamma: eqx.AbstractVar[Float[Array, " p"]]
+    gamma: AbstractVar[Float[Array, " p"]]
 
     @abc.abstractmethod
     def direction(

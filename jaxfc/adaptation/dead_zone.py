@@ -17,7 +17,7 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from .base import AbstractUpdateLaw, AdaptationContext
+from .base import AbstractUpdateLaw, AbstractWrappedLaw, AdaptationContext
 
 __all__ = ["DeadZone", "dead_zone_modulation", "dead_zone_radius"]
 
@@ -51,7 +51,7 @@ def dead_zone_radius(
     )
 
 
-class DeadZone(AbstractUpdateLaw):
+class DeadZone(AbstractWrappedLaw):
     """``Theta' = mu(||e||) law(Theta, context)``: a dead zone around any update law.
 
     ``DeadZone(ProjectionLaw(...), e0, delta)`` is (3.43), since the projection is

@@ -31,7 +31,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 from ..linalg import dot
-from .base import AbstractGradientLaw, AbstractUpdateLaw, AdaptationContext
+from .base import AbstractGradientLaw, AbstractUpdateLaw, AbstractWrappedLaw, AdaptationContext
 
 __all__ = ["EllipsoidBound", "project", "ProjectionLaw"]
 
@@ -88,7 +88,7 @@ def project(
     return jnp.where(active, y - correction, y)
 
 
-class ProjectionLaw(AbstractUpdateLaw):
+class ProjectionLaw(AbstractWrappedLaw):
     """``Theta_j' = Proj(Theta_j, Gamma Y_j)`` per input channel (3.38, 3.44, A.12).
 
     Wraps a gradient law ``Theta' = Gamma Y`` (``QuadraticLaw``: ``Y = -Phi e^T P B``, so

@@ -44,7 +44,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
-from .base import AbstractUpdateLaw, AdaptationContext
+from .base import AbstractUpdateLaw, AbstractWrappedLaw, AdaptationContext
 
 __all__ = ["RectangularProjectionLaw", "rectangular_project"]
 
@@ -81,7 +81,7 @@ def _concrete(x) -> bool:
     return not isinstance(x, jax.core.Tracer)
 
 
-class RectangularProjectionLaw(AbstractUpdateLaw):
+class RectangularProjectionLaw(AbstractWrappedLaw):
     """``Theta' = Proj(Theta, law(Theta, context))`` on a box of bounds per gain (4.40).
 
     Wraps any update law (the quadratic law gives (4.40) exactly; a barrier law gives BLF

@@ -1,10 +1,12 @@
 """The interface every pitch-plane launch-vehicle plant implements."""
 
-from __future__ import annotations
+# No ``from __future__ import annotations``: equinox reads the ``AbstractVar`` annotation
+# below when the class is created, and a string annotation would make it a plain field.
 
 import abc
 
 import equinox as eqx
+from equinox import AbstractVar
 from jaxtyping import Array, Float
 
 from ..vehicles import LaunchVehicle
@@ -21,7 +23,7 @@ class AbstractPitchPlant(eqx.Module):
     :meth:`sensed`.
     """
 
-    vehicle: eqx.AbstractVar[LaunchVehicle]
+    vehicle: AbstractVar[LaunchVehicle]
 
     @abc.abstractmethod
     def init(self) -> Float[Array, " n"]:

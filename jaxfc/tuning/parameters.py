@@ -33,7 +33,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..adaptation import BarrierLaw, DeadZone, ProjectionLaw
+from ..adaptation import BarrierLaw, DeadZone, ProjectionLaw, law_chain
 from ..controllers.mrac import MRAC, matching_gains
 from ..reference import IntegralReference
 
@@ -52,18 +52,16 @@ _DEG = float(np.pi / 180.0)
 
 def _law_of(law, cls):
     """The first update law of type ``cls`` in a chain of wrappers (dead zone, projection)."""
-    while not isinstance(law, cls):
-        if not isinstance(law, (DeadZone, ProjectionLaw)):
-            raise ValueError(f"the controller's update law has no {cls.__name__}")
-        law = law.law
-    return law
+    for inner in law_chain(law):
+        if isinstance(inner, cls):
+            return inner
+    raise ValueError(f"the controller's update law has no {cls.__name__}")
 
 
 def _base_law(law):
-    """The innermost gradient law (through the DeadZone / ProjectionLaw wrappers)."""
-    while isinstance(law, (DeadZone, ProjectionLaw)):
-        law = law.law
-    return law
+    """The innermost update law of a chain of wrappers (the gradient law they modify)."""
+    *_, inner = law_chain(law)
+    return inner
 
 
 @dataclass(frozen=True)
@@ -265,10 +263,10 @@ def projection_load(loop):
     inner set, which must stay below 1 (Lemma 3.2; ``jaxfc.build`` refuses a config
     beyond it). Re-matching the gains to a tuned reference model, or tuning the bound,
     can push it over. ``None`` if the loop's controller has no such projection."""
-    law = getattr(loop.controller, "law", None)
-    while isinstance(law, (DeadZone, ProjectionLaw)) and not isinstance(law, ProjectionLaw):
-        law = law.law
-    if not isinstance(law, ProjectionLaw) or not isinstance(loop.controller, MRAC):
+    if not isinstance(loop.controller, MRAC):
+        return None
+    law = next((w for w in law_chain(loop.controller.law) if isinstance(w, ProjectionLaw)), None)
+    if law is None:
         return None
     columns = jnp.linalg.norm(loop.controller.initial_gains, axis=0)
     return jnp.max(columns * jnp.sqrt(1.0 + law.epsilon) / law.theta_max)
