@@ -1,7 +1,9 @@
 """Dispersions as data: distributions of physical quantities, correlated groups, per-case
 sampling that does not depend on how cases are batched.
 
-A dispersion spec names quantities (see :data:`QUANTITIES`) and gives each a
+A dispersion spec names quantities of one kind of closed loop (the registries
+:data:`REGISTRIES`: :data:`QUANTITIES` for the launch vehicle's pitch loop,
+:data:`LANDING_QUANTITIES` for the HL-20's approach-and-landing loop) and gives each a
 distribution. Case ``i`` draws a vector of uniforms ``u_i`` — from
 ``fold_in(fold_in(key(seed), i), PARAMETER_STREAM)`` for random sampling, or row ``i`` of
 a scrambled Sobol / Latin-hypercube table for quasi-random sampling — then correlated
@@ -13,7 +15,9 @@ in any chunk, on any device, or in a resumed run.
 
 Quantities are applied to a built closed loop with ``eqx.tree_at``, on the physical
 fields: vehicle perturbation factors multiply the nominal quantity by ``1 + value``;
-actuator, sensor and wind quantities set the value itself (in config units).
+actuator, sensor and wind quantities set the value itself (in config units). Every
+value is an array leaf, so a chunk is one :class:`~jaxfc.simulate.BatchedSystem` over the
+sampled values, traced once.
 """
 
 from __future__ import annotations
@@ -29,6 +33,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.scipy.special import ndtr, ndtri
 
+from .landing import _COEFFICIENT_KEYS, _EFFECTOR_SYMBOLS, _perturbation_target
 from .linalg import matvec
 from .vehicles.launch_vehicle import _FACTORS as _VEHICLE_FACTORS
 
@@ -39,8 +44,10 @@ __all__ = [
     "Choice",
     "Fixed",
     "DispersionSpec",
+    "LANDING_QUANTITIES",
     "QUANTITIES",
     "Quantity",
+    "REGISTRIES",
     "PARAMETER_STREAM",
     "NOISE_STREAM",
     "case_key",
@@ -225,10 +232,130 @@ QUANTITIES: dict[str, Quantity] = {
 }
 
 
-def apply_quantities(names: tuple[str, ...], loop, values):
-    """The closed loop with ``values[k]`` applied to quantity ``names[k]``."""
+# --------------------------------------------------------------------------------------
+# The approach-and-landing loop (jaxfc.landing.LandingLoop)
+# --------------------------------------------------------------------------------------
+
+
+def _aero_factor(key: str):
+    """Multiply the HL-20's aerodynamic factor ``key`` (a Table 4.1 perturbation key of
+    :func:`jaxfc.landing.perturbed_vehicle`) by ``1 + value``, on top of the base case's."""
+    kind, index = _perturbation_target(key)
+    field = "datum_factor" if kind == "datum" else "control_factor"
+
+    def get(loop):
+        return getattr(loop.plant.vehicle.aero, field)
+
+    def apply(loop, value):
+        return eqx.tree_at(get, loop, get(loop).at[index].multiply(1.0 + value))
+
+    return apply
+
+
+def _scale(getter):
+    """Multiply the leaf (or leaves) ``getter`` picks by ``1 + value``."""
+
+    def apply(loop, value):
+        old = getter(loop)
+        new = jax.tree_util.tree_map(lambda x: x * (1.0 + value), old)
+        return eqx.tree_at(getter, loop, new)
+
+    return apply
+
+
+def _fill(getter, scale: float = 1.0):
+    """Set every entry of the array leaf ``getter`` picks (e.g. all three surfaces'
+    actuators) to ``value * scale``."""
+
+    def apply(loop, value):
+        old = getter(loop)
+        new = jnp.broadcast_to(value * scale, old.shape).astype(old.dtype)
+        return eqx.tree_at(getter, loop, new)
+
+    return apply
+
+
+def _gust_scale(loop, value):
+    return eqx.tree_at(
+        lambda lp: (lp.gusts.alpha, lp.gusts.beta),
+        loop,
+        (loop.gusts.alpha * value, loop.gusts.beta * value),
+    )
+
+
+def _gust_shift(loop, value):
+    return eqx.tree_at(lambda lp: lp.gusts.onset, loop, loop.gusts.onset + value)
+
+
+def _aero_description(key: str) -> str:
+    coef, _, effector = key.partition("_")
+    if not effector:
+        return f"{coef} of the bare airframe (datum), factor 1 + value"
+    return f"{coef} increment of effector {effector}, factor 1 + value"
+
+
+LANDING_QUANTITIES: dict[str, Quantity] = {
+    **{
+        key: Quantity(_aero_description(key), "-", _aero_factor(key))
+        for key in (
+            *_COEFFICIENT_KEYS,
+            *(f"{c}_{e}" for c in _COEFFICIENT_KEYS for e in _EFFECTOR_SYMBOLS),
+        )
+    },
+    "mass": Quantity("vehicle mass, fraction", "-", _scale(lambda lp: lp.plant.vehicle.mass)),
+    "inertia": Quantity(
+        "inertia tensor (Ixx, Iyy, Izz, Ixz together), fraction",
+        "-",
+        _scale(
+            lambda lp: (
+                lp.plant.vehicle.ixx,
+                lp.plant.vehicle.iyy,
+                lp.plant.vehicle.izz,
+                lp.plant.vehicle.ixz,
+            )
+        ),
+    ),
+    "gust_scale": Quantity(
+        "factor on every gust's peak alpha and beta (1 = the base config's gusts)",
+        "-",
+        _gust_scale,
+    ),
+    "gust_onset_shift": Quantity("shift of every gust's onset time", "s", _gust_shift),
+    "gust_duration": Quantity(
+        "duration of each (1 - cos) gust", "s", _set(lambda lp: lp.gusts.duration)
+    ),
+    "actuator_frequency": Quantity(
+        "natural frequency of the three surface actuators",
+        "rad/s",
+        _fill(lambda lp: lp.actuators.natural_frequency),
+    ),
+    "actuator_damping": Quantity(
+        "damping ratio of the three surface actuators",
+        "-",
+        _fill(lambda lp: lp.actuators.damping),
+    ),
+    "actuator_rate_limit": Quantity(
+        "slew-rate limit of the three surface actuators",
+        "deg/s",
+        _fill(lambda lp: lp.actuators.rate_limit, _DEG),
+    ),
+}
+"""The dispersable places of :class:`~jaxfc.landing.LandingLoop`: the Table 4.1
+aerodynamic factors (``Cx .. Cn`` the datum, ``<C>_<effector>`` an effector's increment;
+the same keys as a landing config's ``cases.perturbation``), mass and inertia (factors
+``1 + value``), the gusts of section 4.4.3 (a scale, an onset shift, a duration) and the
+surface actuators (bandwidth, damping, rate limit; the value itself)."""
+
+REGISTRIES: dict[str, dict[str, Quantity]] = {"pitch": QUANTITIES, "landing": LANDING_QUANTITIES}
+"""Loop kind -> its dispersable quantities (see :mod:`jaxfc.loop_kinds`)."""
+
+
+def apply_quantities(names: tuple[str, ...], loop, values, loop_kind: str = "pitch"):
+    """The closed loop with ``values[k]`` applied to quantity ``names[k]`` of the
+    registry ``REGISTRIES[loop_kind]``."""
+    registry = REGISTRIES[loop_kind]
     for k, name in enumerate(names):
-        loop = QUANTITIES[name].apply(loop, values[k])
+        loop = registry[name].apply(loop, values[k])
     return loop
 
 
@@ -236,17 +363,19 @@ class DispersionSpec(eqx.Module):
     """Named distributions, an optional correlation matrix and the sampling mode.
 
     Attributes:
-        names: quantity names (keys of :data:`QUANTITIES`), static.
+        names: quantity names (keys of ``REGISTRIES[loop_kind]``), static.
         distributions: one per name.
         cholesky: lower Cholesky factor of the (normal-scores) correlation matrix, or
             ``None`` for independent quantities.
         sampling: ``"random"``, ``"sobol"`` or ``"lhs"`` (static).
+        loop_kind: the registry of :data:`REGISTRIES` the names are from (static).
     """
 
     names: tuple[str, ...] = eqx.field(static=True)
     distributions: tuple[AbstractDistribution, ...]
     cholesky: jax.Array | None
     sampling: str = eqx.field(static=True, default="random")
+    loop_kind: str = eqx.field(static=True, default="pitch")
 
     @property
     def size(self) -> int:
@@ -287,15 +416,16 @@ class DispersionSpec(eqx.Module):
     def apply(self) -> Callable:
         """``(loop, values) -> loop`` with this case's dispersed quantities applied (a
         plain function of the names only, so it can be a static field)."""
-        return functools.partial(apply_quantities, self.names)
+        return functools.partial(apply_quantities, self.names, loop_kind=self.loop_kind)
 
     def summary(self) -> list[dict]:
+        registry = REGISTRIES[self.loop_kind]
         return [
             {
                 "quantity": n,
                 "distribution": d.describe(),
-                "unit": QUANTITIES[n].unit,
-                "meaning": QUANTITIES[n].description,
+                "unit": registry[n].unit,
+                "meaning": registry[n].description,
             }
             for n, d in zip(self.names, self.distributions, strict=True)
         ]

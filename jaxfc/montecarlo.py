@@ -44,6 +44,12 @@ Across hosts. Run the same command on every host after ``jax.distributed.initial
 environment variables); process ``k`` of ``P`` takes chunks ``k, k + P, ...`` and writes
 them into the same (shared) study folder. No other scheduler is involved. The processes
 of one run share the folder's lock (:func:`jaxfc.store.run_id`).
+
+Loop kinds. The same engine, store, lock, resume and report fly the launch vehicle's pitch
+loop and the HL-20's approach-and-landing loop: the study's base config says which
+(:mod:`jaxfc.loop_kinds`), and the stored metric columns are the loop's declared metrics
+in report units. ``study.json`` records the kind (``"loop"``; a store without it is a
+launch-vehicle study).
 """
 
 from __future__ import annotations
@@ -65,8 +71,8 @@ from tqdm import tqdm
 
 from . import config as C
 from . import study_config as S
-from .build import build_closed_loop
 from .dispersion import NOISE_STREAM, DispersionSpec, case_key
+from .loop_kinds import LoopKind, kind_of_config
 from .metrics import Status, to_report_units
 from .runner import package_versions
 from .simulate import BatchedSystem, simulate
@@ -75,7 +81,6 @@ from .store import check_store as _check_store
 from .store import read_results as read_results
 from .store import slug as _slug
 from .store import write_chunk as _write_chunk
-from .studies import with_controller
 
 __all__ = ["run_study", "ChunkRunner", "read_results", "STATUS_NAMES", "MIN_BATCH"]
 
@@ -85,25 +90,33 @@ STATUS_NAMES = {int(s): s.name for s in Status}
 
 
 class ChunkRunner:
-    """Compiles and runs the chunk function of one controller of a study."""
+    """Compiles and runs the chunk function of one controller of a study.
+
+    ``base`` is the base config (a run config or a landing config, :mod:`jaxfc.loop_kinds`);
+    ``controller`` the controller section to fly, for a landing config (a run config
+    carries its own: pass ``None``).
+    """
 
     def __init__(
         self,
-        base: C.RunConfig,
+        base,
         spec: DispersionSpec,
         chunk_size: int,
         seed: int,
         table=None,
         devices=None,
+        controller: dict | None = None,
     ):
         self.cfg = base
+        self.kind: LoopKind = kind_of_config(base)
         self.spec = spec
         self.seed = seed
+        self.horizon = self.kind.horizon(base)  # (t_final s, dt s, solver)
         # run.precision: everything is built, traced and run inside this (thread-local)
         # setting, so a float64 study's program is float64 throughout.
-        self.x64 = base.run.precision == "float64"
+        self.x64 = self.kind.precision(base) == "float64"
         with self.precision():
-            self.loop = build_closed_loop(base)
+            self.loop = self.kind.build(base, controller)
         if devices is None:
             # As many local devices as divide the chunk evenly (all of them, for the usual
             # power-of-two chunks on a power-of-two number of cores).
@@ -166,8 +179,8 @@ class ChunkRunner:
         values = self._values(cases)
         keys = jax.vmap(lambda i: case_key(self.seed, i, NOISE_STREAM))(cases)
         system = BatchedSystem(loop, values, self.spec.apply, len(cases))
-        run = self.cfg.run
-        return simulate(system, keys, run.t_final_s, run.dt_s, run.solver, save_history), values
+        t_final, dt, solver = self.horizon
+        return simulate(system, keys, t_final, dt, solver, save_history), values
 
     def _chunk(self, loop, cases):
         self.traces += 1  # counts traces (Python runs only while tracing): one program per study
@@ -203,8 +216,10 @@ def _padded(cases: np.ndarray, size: int) -> np.ndarray:
     return np.concatenate([cases, np.full(size - len(cases), cases[-1])]).astype(np.int32)
 
 
-def _chunk_table(label, cases, metrics, status, fail_time, values, names) -> pa.Table:
-    report = to_report_units(metrics)
+def _chunk_table(
+    label, cases, metrics, status, fail_time, values, names, declared
+) -> pa.Table:
+    report = to_report_units(metrics, declared)
     cols = {"case": cases.astype(np.int64), "controller": [label] * len(cases)}
     cols["status"] = [STATUS_NAMES[int(s)] for s in status]
     cols["fail_time_s"] = fail_time.astype(np.float64)
@@ -232,7 +247,7 @@ def run_study(path, out_root="studies", overrides=None, resume=False, progress=T
     :class:`~jaxfc.store.StoreError` and leaves the finished chunks."""
     rank, size = _process_share()  # before JAX starts its backend
     study, base, controllers = S.load_study(path, overrides)
-    spec = S.build_spec(study)
+    spec = S.build_spec(study, kind_of_config(base).name)
     digest = S.study_hash(study, base, controllers)
     folder = Path(out_root) / study.study.name
     folder.mkdir(parents=True, exist_ok=True)
@@ -250,11 +265,17 @@ def _run_locked(study, base, controllers, spec, digest, folder, resume, progress
         )
     if resume and meta_path.is_file():
         old = json.loads(meta_path.read_text())
-        flown = old["base"]["run"].get("precision", "float32")
-        if flown != base.run.precision:
+        kind = kind_of_config(base)
+        flown = old["base"].get("run", {}).get("precision", "float32")
+        if old.get("loop", "pitch") != kind.name:
+            raise C.ConfigError(
+                f"--resume: {folder} holds a {old.get('loop', 'pitch')} study; this study "
+                f"flies the {kind.name} loop"
+            )
+        if flown != kind.precision(base):
             raise C.ConfigError(
                 f"--resume: {folder} was flown with run.precision = {flown!r}; "
-                f"run.precision = {base.run.precision!r} cannot be mixed into it (all of a "
+                f"run.precision = {kind.precision(base)!r} cannot be mixed into it (all of a "
                 f"study's cases are flown in one precision): resume with "
                 f"run.precision={flown}, or start a new study (another --out or study.name)"
             )
@@ -274,11 +295,13 @@ def _run_locked(study, base, controllers, spec, digest, folder, resume, progress
             )
     (folder / "results").mkdir(exist_ok=True)
     s = study.study
+    kind = kind_of_config(base)
     table = spec.quasi_random_table(s.seed, s.cases) if s.sampling != "random" else None
     meta = {
         "hash": digest,
+        "loop": kind.name,
         "study": study.to_dict(),
-        "base": base.to_dict(),
+        "base": kind.base_dict(base),
         "controllers": controllers,
         "dispersions": spec.summary(),
         "versions": package_versions(),
@@ -300,9 +323,8 @@ def _run_locked(study, base, controllers, spec, digest, folder, resume, progress
         ]
         if not todo:
             continue
-        runner = ChunkRunner(
-            with_controller(base, section, save_history=False), spec, s.chunk_size, s.seed, table
-        )
+        cfg, controller = kind.runner_config(base, section)
+        runner = ChunkRunner(cfg, spec, s.chunk_size, s.seed, table, controller=controller)
         bar = tqdm(
             total=sum(len(c) for _, c in todo), desc=label, unit="case", disable=not progress
         )
@@ -310,7 +332,9 @@ def _run_locked(study, base, controllers, spec, digest, folder, resume, progress
         for j, cases in todo:
             metrics, status, fail_time, values = runner.run(cases)
             _write_chunk(
-                _chunk_table(label, cases, metrics, status, fail_time, values, spec.names),
+                _chunk_table(
+                    label, cases, metrics, status, fail_time, values, spec.names, kind.metrics
+                ),
                 out_dir / f"chunk-{j:06d}.parquet",
                 digest,
                 label,

@@ -17,6 +17,12 @@ those claims about a different, unplanned sample; ``jaxfc mc STUDY --resume`` re
 the store by re-flying only the damaged chunks. A study not yet finished (chunks not
 flown) is reported on its finished chunks, and the report says how many cases are
 missing.
+
+The metrics, their units and which are angles come from the declaration of the study's
+loop (``type(loop).metrics``, through :mod:`jaxfc.loop_kinds`), so the same report serves
+the launch vehicle's pitch loop and the HL-20's landing loop; the loop's key metrics
+(the first ranks the worst cases and the paired comparison) and envelope signals are its
+kind's.
 """
 
 from __future__ import annotations
@@ -28,13 +34,19 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from . import stats
-from .metrics import UNITS
+from .loop_kinds import KINDS, PITCH, LoopKind
 from .montecarlo import _slug
 from .store import check_store, load_meta, read_chunks
 
 __all__ = ["write_report"]
 
-KEY_METRICS = ("iae", "peak_deflection", "peak_alpha", "time_on_rate_limit")
+KEY_METRICS = PITCH.key_metrics
+"""The launch vehicle's key metrics (each loop kind has its own, ``LoopKind.key_metrics``)."""
+
+
+def _rank_label(name: str) -> str:
+    """``iae`` -> ``IAE``, ``tracking_iae`` -> ``tracking IAE``: a metric name for prose."""
+    return name.replace("_", " ").replace("iae", "IAE")
 
 
 def _fmt(v) -> str:
@@ -60,18 +72,20 @@ def _columns(table, controller: str) -> dict[str, np.ndarray]:
     return {name: t[name].to_numpy(zero_copy_only=False) for name in t.column_names}
 
 
-def _figures(data: dict, meta: dict, folder: Path, fig_dir: Path) -> list[str]:
+def _figures(data: dict, meta: dict, folder: Path, fig_dir: Path, kind: LoopKind) -> list[str]:
     fig_dir.mkdir(exist_ok=True)
     paths = []
-    fig = Figure(figsize=(4 * len(KEY_METRICS), 6.5))
-    axes = fig.subplots(2, len(KEY_METRICS))
-    for j, m in enumerate(KEY_METRICS):
+    key_metrics, units = kind.key_metrics, kind.units
+    rank = key_metrics[0]
+    fig = Figure(figsize=(4 * len(key_metrics), 6.5))
+    axes = fig.subplots(2, len(key_metrics))
+    for j, m in enumerate(key_metrics):
         for label, cols in data.items():
             v = cols[m][np.isfinite(cols[m])]
             axes[0, j].hist(v, bins=40, alpha=0.5, label=label)
             axes[1, j].plot(np.sort(v), np.linspace(0, 1, v.size), label=label)
-        axes[0, j].set_title(f"{m} ({UNITS[m]})", fontsize=9)
-        axes[1, j].set_xlabel(f"{m} ({UNITS[m]})", fontsize=8)
+        axes[0, j].set_title(f"{m} ({units[m]})", fontsize=9)
+        axes[1, j].set_xlabel(f"{m} ({units[m]})", fontsize=8)
         axes[1, j].set_ylabel("CDF")
         for ax in axes[:, j]:
             ax.grid(alpha=0.3)
@@ -83,30 +97,26 @@ def _figures(data: dict, meta: dict, folder: Path, fig_dir: Path) -> list[str]:
     label0 = next(iter(data))
     cols = data[label0]
     params = {k[6:]: v for k, v in cols.items() if k.startswith("param.")}
-    ranked = stats.sensitivity(params, cols["iae"])[:3]
+    ranked = stats.sensitivity(params, cols[rank])[:3]
     if ranked:
         fig = Figure(figsize=(4.5 * len(ranked), 3.6))
         axes = fig.subplots(1, len(ranked), squeeze=False)
         for ax, (name, rho) in zip(axes[0], ranked, strict=True):
             for label, c in data.items():
-                ax.scatter(c[f"param.{name}"], c["iae"], s=5, alpha=0.5, label=label)
+                ax.scatter(c[f"param.{name}"], c[rank], s=5, alpha=0.5, label=label)
             ax.set_xlabel(name)
-            ax.set_ylabel("IAE (deg s)")
+            ax.set_ylabel(f"{_rank_label(rank)} ({units[rank]})")
             ax.set_title(f"{name}: Spearman {rho:+.2f} ({label0})", fontsize=9)
             ax.grid(alpha=0.3)
         axes[0, 0].legend(fontsize=7)
         fig.tight_layout()
-        fig.savefig(fig_dir / "iae_vs_parameters.png", dpi=100)
-        paths.append("figures/iae_vs_parameters.png")
+        fig.savefig(fig_dir / f"{rank}_vs_parameters.png", dpi=100)
+        paths.append(f"figures/{rank}_vs_parameters.png")
 
     env_files = {label: folder / "envelopes" / f"{_slug(label)}.npz" for label in data}
     env = {k: np.load(v) for k, v in env_files.items() if v.is_file()}
     if env:
-        signals = [
-            ("error", "u_c - theta (deg)"),
-            ("deflection", "deflection (deg)"),
-            ("alpha", "alpha (deg)"),
-        ]
+        signals = kind.envelopes
         fig = Figure(figsize=(4.8 * len(env), 8))
         axes = fig.subplots(len(signals), len(env), squeeze=False, sharex=True)
         for j, (label, h) in enumerate(env.items()):
@@ -116,9 +126,10 @@ def _figures(data: dict, meta: dict, folder: Path, fig_dir: Path) -> list[str]:
             ok = np.array([status.get(int(c)) == "OK" for c in h["cases"]])
             if not ok.any():
                 continue
-            for i, (key, ylabel) in enumerate(signals):
-                y = h["command"] - h["theta"] if key == "error" else h[key]
-                y = np.degrees(y[ok])
+            for i, envelope in enumerate(signals):
+                y = envelope.signal(h)[ok]
+                y = np.degrees(y) if envelope.angle else y
+                ylabel = envelope.label
                 lo, mid, hi = np.percentile(y, [1, 50, 99], axis=0)
                 ax = axes[i, j]
                 ax.fill_between(
@@ -151,6 +162,9 @@ def write_report(folder: str | Path) -> Path:
     :class:`~jaxfc.store.StoreError` naming every damaged chunk, and writes nothing."""
     folder = Path(folder)
     meta = load_meta(folder)
+    loop_kind = KINDS[meta.get("loop", "pitch")]
+    units, key_metrics = loop_kind.units, loop_kind.key_metrics
+    rank, second = key_metrics[0], key_metrics[1]
     check = check_store(folder, meta)
     check.raise_if_damaged("no report is written from a damaged store")
     table = read_chunks(check)
@@ -162,10 +176,8 @@ def write_report(folder: str | Path) -> Path:
     reqs = meta["study"].get("requirements", {})
     out = [f"# Monte Carlo study `{s['name']}`\n"]
     out.append(
-        f"{s['cases']} cases per controller, seed {s['seed']}, {s['sampling']} sampling, base run "
-        f"`{meta['base']['run']['name']}` ({meta['base']['vehicle']['plant']} plant, "
-        f"{meta['base']['run']['t_final_s']:g} s at {meta['base']['run']['dt_s']:g} s, "
-        f"{meta['base']['run'].get('precision', 'float32')}). Study hash `{meta['hash']}`.\n"
+        f"{s['cases']} cases per controller, seed {s['seed']}, {s['sampling']} sampling, "
+        f"{loop_kind.describe(meta['base'])}. Study hash `{meta['hash']}`.\n"
     )
     plan = meta["study"]["study"]
     unflown = {
@@ -202,11 +214,11 @@ def write_report(folder: str | Path) -> Path:
             "Outcomes: " + ", ".join(f"{n} {c}" for n, c in zip(names, counts, strict=True)) + ".\n"
         )
         rows = []
-        for m in UNITS:
+        for m in units:
             sm = stats.summary(cols[m])
             bound, _ = stats.tolerance_bound(cols[m], 0.9973, 0.9)
             rows.append(
-                [m, UNITS[m], sm["mean"], sm["std"], sm["p50"], sm["p99"], sm["max"], bound]
+                [m, units[m], sm["mean"], sm["std"], sm["p50"], sm["p99"], sm["max"], bound]
             )
             summary_rows.append((label, m, sm["mean"], sm["p99"]))
         out.append(
@@ -224,7 +236,7 @@ def write_report(folder: str | Path) -> Path:
                 rrows.append(
                     [
                         m,
-                        f"{'<=' if kind == 'max' else '>='} {r[kind]:g} {UNITS[m]}",
+                        f"{'<=' if kind == 'max' else '>='} {r[kind]:g} {units[m]}",
                         f"{r['probability']:g} / {r['confidence']:g}",
                         chk["bound"],
                         chk["fraction_meeting"],
@@ -251,17 +263,20 @@ def write_report(folder: str | Path) -> Path:
                 )
             )
         params = {k[6:]: v for k, v in cols.items() if k.startswith("param.")}
-        worst = np.argsort(-np.nan_to_num(cols["iae"], nan=np.inf))[:5]
-        out.append("**Worst cases by IAE** (re-fly one with `jaxfc mc rerun STUDY --case N`):\n\n")
+        worst = np.argsort(-np.nan_to_num(cols[rank], nan=np.inf))[:5]
+        out.append(
+            f"**Worst cases by {_rank_label(rank)}** (re-fly one with "
+            "`jaxfc mc rerun STUDY --case N`):\n\n"
+        )
         out.append(
             _md_table(
-                ["case", "status", "IAE", "peak deflection", *params],
+                ["case", "status", _rank_label(rank), _rank_label(second), *params],
                 [
                     [
                         int(cols["case"][i]),
                         cols["status"][i],
-                        float(cols["iae"][i]),
-                        float(cols["peak_deflection"][i]),
+                        float(cols[rank][i]),
+                        float(cols[second][i]),
                         *[float(params[p][i]) for p in params],
                     ]
                     for i in worst
@@ -287,7 +302,7 @@ def write_report(folder: str | Path) -> Path:
             )
         out.append("**Sensitivity** (Spearman rank correlation; top three per metric):\n\n")
         srows = []
-        for m in KEY_METRICS:
+        for m in key_metrics:
             ranked = stats.sensitivity(params, cols[m])[:3]
             srows.append([m, *[f"{n} ({r:+.2f})" for n, r in ranked]])
         out.append(_md_table(["metric", "1st", "2nd", "3rd"], srows))
@@ -295,7 +310,7 @@ def write_report(folder: str | Path) -> Path:
         out.append("## Controllers compared on the same cases\n")
         labs = list(data)
         rows = []
-        for m in KEY_METRICS:
+        for m in key_metrics:
             rows.append(
                 [
                     m,
@@ -318,8 +333,8 @@ def write_report(folder: str | Path) -> Path:
         for lab in labs[1:]:
             a, b = data[lab], data[ref]
             common = np.intersect1d(a["case"], b["case"])
-            ia = a["iae"][np.searchsorted(a["case"], common)]
-            ib = b["iae"][np.searchsorted(b["case"], common)]
+            ia = a[rank][np.searchsorted(a["case"], common)]
+            ib = b[rank][np.searchsorted(b["case"], common)]
             prow.append([lab, ref, float(np.mean(ia < ib)), float(np.median(ia - ib))])
         out.append("Paired on the same cases:\n\n")
         out.append(
@@ -327,13 +342,13 @@ def write_report(folder: str | Path) -> Path:
                 [
                     "controller",
                     "against",
-                    "fraction of cases with lower IAE",
-                    "median IAE difference (deg s)",
+                    f"fraction of cases with lower {_rank_label(rank)}",
+                    f"median {_rank_label(rank)} difference ({units[rank]})",
                 ],
                 prow,
             )
         )
-    figs = _figures(data, meta, folder, folder / "figures")
+    figs = _figures(data, meta, folder, folder / "figures", loop_kind)
     out.append("## Figures\n")
     out += [f"![{Path(p).stem}]({p})\n" for p in figs]
     path = folder / "report.md"

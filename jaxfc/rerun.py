@@ -16,10 +16,17 @@ The stored chunk that holds the case is verified first (:mod:`jaxfc.store`): if 
 damaged (truncated, changed, copied in from another study), the rerun is refused with a
 :class:`~jaxfc.store.StoreError` naming it, rather than compared with numbers that are
 not the study's; ``--resume`` repairs it. Other chunks are not read.
+
+A launch-vehicle case is written as a run folder (:func:`jaxfc.runner.write_run_folder`,
+with its figures); a landing case (:mod:`jaxfc.loop_kinds`) as a folder
+``reruns/case<N>-<controller>/`` holding ``run.json`` (study, case, controller, sampled
+parameters), ``metrics.json`` (the loop's declared metrics in report units, with their
+units) and ``history.npz`` (the per-frame histories, SI).
 """
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import jax
@@ -28,9 +35,10 @@ import pyarrow.compute as pc
 
 from . import config as C
 from . import study_config as S
+from .loop_kinds import KINDS, PITCH
 from .metrics import to_report_units
 from .montecarlo import ChunkRunner, _slug
-from .runner import write_run_folder
+from .runner import atomic_folder, package_versions, write_run_folder
 from .simulate import SimulationResult
 from .store import check_store, load_meta, read_chunks
 from .studies import with_controller
@@ -43,15 +51,16 @@ def rerun_case(folder, case: int, controller: str | None = None) -> tuple[Path, 
     if not (folder / "study.json").is_file():
         raise C.ConfigError(f"{folder}: not a study folder (no study.json)")
     meta = load_meta(folder)
-    study = S.parse_study(meta["study"], "study.json")
+    kind = KINDS[meta.get("loop", "pitch")]
+    study = S.parse_study(meta["study"], "study.json", kind)
     if not 0 <= case < study.study.cases:
         raise C.ConfigError(f"--case {case}: the study has cases 0..{study.study.cases - 1}")
-    base = C.parse_config(meta["base"], "study.json[base]")
+    base = kind.parse_base(meta["base"], "study.json[base]")
     labels = list(meta["controllers"]) if controller is None else [controller]
     for lab in labels:
         if lab not in meta["controllers"]:
             raise C.ConfigError(f"--controller {lab!r}: the study has {list(meta['controllers'])}")
-    spec = S.build_spec(study)
+    spec = S.build_spec(study, kind.name)
     s = study.study
     table = spec.quasi_random_table(s.seed, s.cases) if s.sampling != "random" else None
     # The stored chunk of the case, verified, for every controller re-flown.
@@ -60,6 +69,11 @@ def rerun_case(folder, case: int, controller: str | None = None) -> tuple[Path, 
     stored = read_chunks(check) if any(check.intact.values()) else None
     diffs, out = {}, None
     for lab in labels:
+        if kind is not PITCH:
+            one, params, out = _rerun_system(folder, kind, base, meta, lab, spec, case, table)
+            now = to_report_units(one.metrics, kind.metrics)
+            _compare(stored, lab, case, now, diffs)
+            continue
         cfg = with_controller(
             base, meta["controllers"][lab], save_history=True, name=f"case{case}-{_slug(lab)}"
         )
@@ -100,3 +114,58 @@ def rerun_case(folder, case: int, controller: str | None = None) -> tuple[Path, 
             for k in now:
                 diffs[f"{lab}: {k}"] = (float(row[k][0].as_py()), float(now[k]))
     return out, diffs
+
+
+def _compare(stored, lab: str, case: int, now: dict, diffs: dict) -> None:
+    """Add ``{"<lab>: <metric>": (stored, re-flown)}`` for the stored row of the case."""
+    if stored is None:
+        return
+    row = stored.filter(
+        pc.and_(pc.equal(stored["controller"], lab), pc.equal(stored["case"], case))
+    )
+    if row.num_rows:
+        for k in now:
+            diffs[f"{lab}: {k}"] = (float(row[k][0].as_py()), float(now[k]))
+
+
+def _rerun_system(folder, kind, base, meta, lab, spec, case, table):
+    """Re-fly ``case`` of controller ``lab`` of a study whose loop is not the pitch loop:
+    its metrics from the study's chunk program (bit for bit the stored ones), its
+    histories from a recording flight; written to ``reruns/case<N>-<lab>/``."""
+    s = meta["study"]["study"]
+    one_device = jax.local_devices()[:1]
+    section = meta["controllers"][lab]
+    runner = ChunkRunner(base, spec, 1, s["seed"], table, one_device, controller=section)
+    metrics, status, fail_time, _ = runner.run(np.array([case]))
+    _, hist, values = runner.histories(np.array([case]))
+    one = SimulationResult(
+        {k: v[0] for k, v in metrics.items()},
+        status[0],
+        fail_time[0],
+        {k: (v[0] if v.ndim > 1 else v) for k, v in hist.items()},
+    )
+    params = dict(zip(spec.names, map(float, values[0]), strict=True))
+    report = to_report_units(one.metrics, kind.metrics)
+    final = folder / "reruns" / f"case{case}-{_slug(lab)}"
+    with atomic_folder(final) as tmp:
+        info = {
+            "study": s["name"],
+            "study_hash": meta["hash"],
+            "loop": kind.name,
+            "case": case,
+            "controller": lab,
+            "parameters": params,
+            "status": int(one.status),
+            "fail_time_s": float(one.fail_time),
+            "versions": package_versions(),
+        }
+        (tmp / "run.json").write_text(json.dumps(info, indent=2))
+        (tmp / "metrics.json").write_text(
+            json.dumps(
+                {"metrics": {k: float(v) for k, v in report.items()}, "units": kind.units},
+                indent=2,
+            )
+        )
+        history = {k: np.asarray(v) for k, v in one.history.items()}
+        np.savez_compressed(tmp / "history.npz", **history)
+    return one, params, final

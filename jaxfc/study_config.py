@@ -6,6 +6,12 @@ quantity. It is validated completely — unknown quantities, negative sigmas, re
 bounds, correlation matrices that are not positive definite — before anything is
 traced, with :class:`~jaxfc.config.ConfigError` naming the field, the value and the rule.
 
+The base config's kind is the study's loop kind (:mod:`jaxfc.loop_kinds`): a run config
+makes a launch-vehicle study (the controllers from ``controller_set``), a landing config
+(``configs/landing/*.toml``) an HL-20 approach-and-landing study (the update laws named in
+``controllers``). The quantities a study may disperse and the metrics its requirements
+may name are that loop's (:data:`jaxfc.dispersion.REGISTRIES`, ``type(loop).metrics``).
+
 Example::
 
     [study]
@@ -38,17 +44,17 @@ from __future__ import annotations
 import json
 import tomllib
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 import jax.numpy as jnp
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from . import dispersion as D
-from .config import ConfigError, RunConfig, apply_overrides, load_config, validate
-from .metrics import UNITS
+from .config import ConfigError, apply_overrides, validate
+from .loop_kinds import PITCH, LoopKind, kind_of_base, kind_of_config
 
-__all__ = ["StudyConfig", "load_study", "parse_study", "build_spec"]
+__all__ = ["StudyConfig", "load_study", "parse_study", "build_spec", "support"]
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 
@@ -135,12 +141,30 @@ class StudyConfig(_Strict):
         return self.model_dump(mode="json", exclude_none=True)
 
 
-def _check(cfg: StudyConfig, source: str) -> None:
+def support(d: DistSpec) -> tuple[float, float]:
+    """``(low, high)``: the interval a validated distribution's values lie in (infinite
+    for an untruncated normal)."""
+    if isinstance(d, UniformSpec):
+        return d.low, d.high
+    if isinstance(d, NormalSpec):
+        return -np.inf, np.inf
+    if isinstance(d, TruncNormalSpec):
+        if d.sigmas is not None:
+            return d.mean - d.sigmas * d.std, d.mean + d.sigmas * d.std
+        return d.low, d.high
+    if isinstance(d, ChoiceSpec):
+        return min(d.values), max(d.values)
+    return d.value, d.value
+
+
+def _check(cfg: StudyConfig, source: str, kind: LoopKind = PITCH) -> None:
+    quantities = kind.quantities
     for name, d in cfg.dispersions.items():
         where = f"{source}: dispersions.{name}"
-        if name not in D.QUANTITIES:
+        if name not in quantities:
             raise ConfigError(
-                f"{where}: unknown quantity {name!r}; known quantities: {', '.join(sorted(D.QUANTITIES))}"
+                f"{where}: unknown quantity {name!r} for the {kind.name} loop; known "
+                f"quantities: {', '.join(sorted(quantities))}"
             )
         if isinstance(d, (NormalSpec, TruncNormalSpec)) and not d.std > 0:
             raise ConfigError(f"{where}.std = {d.std}: a standard deviation must be > 0")
@@ -189,28 +213,31 @@ def _check(cfg: StudyConfig, source: str) -> None:
                 f"{where}.matrix = {c.matrix}: not positive definite (smallest eigenvalue {eig.min():.3g}); "
                 "a correlation matrix must be"
             )
+    units = kind.units
     for name in cfg.requirements:
-        if name not in UNITS:
+        if name not in units:
             raise ConfigError(
-                f"{source}: requirements.{name}: unknown metric; metrics: {', '.join(UNITS)}"
+                f"{source}: requirements.{name}: unknown metric of the {kind.name} loop; "
+                f"metrics: {', '.join(units)}"
             )
 
 
-def parse_study(data: dict, source: str = "study") -> StudyConfig:
-    """Validate a study mapping; raise :class:`ConfigError` on any violated rule."""
-    return validate(StudyConfig, data, source, _check)
+def parse_study(data: dict, source: str = "study", kind: LoopKind = PITCH) -> StudyConfig:
+    """Validate a study mapping for a loop of ``kind`` (default: the launch vehicle's
+    pitch loop); raise :class:`ConfigError` on any violated rule."""
+    return validate(StudyConfig, data, source, lambda cfg, src: _check(cfg, src, kind))
 
 
 def load_study(
     path: str | Path, overrides: list[str] | None = None
-) -> tuple[StudyConfig, RunConfig, dict]:
-    """``(study, base run config, controllers {label: section})``, all validated.
+) -> tuple[StudyConfig, Any, dict]:
+    """``(study, base config, controllers {label: section})``, all validated.
 
-    Overrides ``study.*``, ``dispersions.*`` and ``requirements.*`` apply to the study;
-    any other section (``run.*``, ``vehicle.*``, ...) to the base run config.
+    The base config is a run config (launch vehicle) or a landing config (HL-20), by its
+    sections (:func:`jaxfc.loop_kinds.kind_of_base`). Overrides ``study.*``,
+    ``dispersions.*`` and ``requirements.*`` apply to the study; any other section
+    (``run.*``, ``vehicle.*``, ``scenario.*``, ...) to the base config.
     """
-    from .studies import load_controllers
-
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"study file not found: {path}")
@@ -220,45 +247,20 @@ def load_study(
     ]
     rest = [o for o in overrides or [] if o not in own]
     data = apply_overrides(data, own)
-    study = parse_study(data, path.name)
+    # The structure first (the base's path), then the rules of the base's loop kind.
+    study = validate(StudyConfig, data, path.name, lambda cfg, src: None)
     base_path = (path.parent / study.study.base).resolve()
-    base = load_config(base_path, rest)
-    controllers: dict[str, dict] = {}
-    if study.study.controller_set:
-        table = load_controllers(path.parent / study.study.controller_set, keyed=True)
-        wanted = study.study.controllers or list(table)
-        for key in wanted:
-            if key not in table:
-                raise ConfigError(
-                    f"{path.name}: study.controllers: {key!r} not in {study.study.controller_set} (has {list(table)})"
-                )
-            label, section = table[key]
-            controllers[label] = section
-    else:
-        controllers[base.controller.kind] = base.controller.model_dump(
-            mode="json", exclude_none=True
-        )
-    _check_wind_needs(study, base, path.name)
+    kind = kind_of_base(base_path)
+    _check(study, path.name, kind)
+    base = kind.load_base(base_path, rest)
+    controllers = kind.controllers(study, base, path)
+    kind.check_base(study, base, path.name)
     return study, base, controllers
 
 
-def _check_wind_needs(study: StudyConfig, base: RunConfig, source: str) -> None:
-    for name in study.dispersions:
-        need = D.QUANTITIES[name].needs
-        if need in ("slosh", "bending") and base.vehicle.plant != "flexible":
-            raise ConfigError(
-                f"{source}: dispersions.{name}: needs the flexible plant (vehicle.plant = "
-                f"'flexible'); the base run has {base.vehicle.plant!r}"
-            )
-        if need == "SyntheticWind" and base.wind.kind != "synthetic":
-            raise ConfigError(
-                f"{source}: dispersions.{name}: the base run has wind.kind = {base.wind.kind!r}; "
-                "dispersing a wind quantity needs wind.kind = 'synthetic'"
-            )
-
-
-def build_spec(study: StudyConfig) -> D.DispersionSpec:
-    """The :class:`~jaxfc.dispersion.DispersionSpec` of a validated study."""
+def build_spec(study: StudyConfig, loop_kind: str = "pitch") -> D.DispersionSpec:
+    """The :class:`~jaxfc.dispersion.DispersionSpec` of a validated study of a loop of
+    kind ``loop_kind`` (a key of :data:`jaxfc.dispersion.REGISTRIES`)."""
     names = tuple(study.dispersions)
     dists = []
     for d in study.dispersions.values():
@@ -282,16 +284,17 @@ def build_spec(study: StudyConfig) -> D.DispersionSpec:
             idx = [names.index(n) for n in c.names]
             full[np.ix_(idx, idx)] = np.asarray(c.matrix)
         chol = jnp.asarray(np.linalg.cholesky(full))
-    return D.DispersionSpec(names, tuple(dists), chol, study.study.sampling)
+    return D.DispersionSpec(names, tuple(dists), chol, study.study.sampling, loop_kind)
 
 
-def study_hash(study: StudyConfig, base: RunConfig, controllers: dict) -> str:
+def study_hash(study: StudyConfig, base, controllers: dict) -> str:
+    """SHA-256 (hex, 16 chars) of the resolved study, the base config's hash (its resolved
+    config and the vehicle file's contents) and the controllers' sections."""
     import hashlib
 
-    from .config import config_hash
-
+    base_hash = kind_of_config(base).base_hash(base)
     blob = json.dumps(
-        {"study": study.to_dict(), "base": config_hash(base), "controllers": controllers},
+        {"study": study.to_dict(), "base": base_hash, "controllers": controllers},
         sort_keys=True,
     )
     return hashlib.sha256(blob.encode()).hexdigest()[:16]

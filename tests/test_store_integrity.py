@@ -34,10 +34,11 @@ def shared_program():
     """One compiled chunk program for the module, keyed by what determines it."""
     cache, real = {}, ChunkRunner
 
-    def runner(base, spec, chunk_size, seed, table=None, devices=None):
+    def runner(base, spec, chunk_size, seed, table=None, devices=None, controller=None):
         key = (config_hash(base), json.dumps(spec.summary()), chunk_size, seed, table is None)
+        key += (json.dumps(controller, sort_keys=True),)
         if key not in cache:
-            r = cache[key] = real(base, spec, chunk_size, seed, table, devices)
+            r = cache[key] = real(base, spec, chunk_size, seed, table, devices, controller)
             run = r.run
             r.run = lambda cases: (FLOWN.append(int(cases[0])), run(cases))[1]
         return cache[key]
