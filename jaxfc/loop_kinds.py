@@ -21,6 +21,7 @@ Units: SI inside; the quantities' and the metrics' report units are degree-based
 
 from __future__ import annotations
 
+import abc
 import hashlib
 import json
 import tomllib
@@ -58,7 +59,7 @@ class Envelope:
     angle: bool = True
 
 
-class LoopKind:
+class LoopKind(abc.ABC):
     """What a study needs of one kind of closed loop (module notes). Subclasses:
     :class:`PitchKind`, :class:`LandingKind`."""
 
@@ -82,44 +83,49 @@ class LoopKind:
         """Metric name -> its report unit, from the loop's declaration."""
         return {m.name: m.report_unit for m in self.metrics}
 
+    @abc.abstractmethod
     def load_base(self, path: Path, overrides: list[str]):
-        raise NotImplementedError
+        """The validated base config of file ``path`` with ``section.key=value`` overrides."""
 
+    @abc.abstractmethod
     def parse_base(self, data: dict, source: str):
-        raise NotImplementedError
+        """The validated base config of a mapping (``study.json``'s ``"base"``)."""
 
+    @abc.abstractmethod
     def base_dict(self, base) -> dict:
-        raise NotImplementedError
+        """The resolved base config as a JSON-able mapping (stored in ``study.json``)."""
 
+    @abc.abstractmethod
     def base_hash(self, base) -> str:
-        raise NotImplementedError
+        """SHA-256 (hex, 16 chars) of the resolved base config and its vehicle file's contents."""
 
+    @abc.abstractmethod
     def precision(self, base) -> str:
-        raise NotImplementedError
+        """``"float32"`` or ``"float64"``: the precision the loop is built and flown in."""
 
+    @abc.abstractmethod
     def horizon(self, base) -> tuple[float, float, str]:
         """``(t_final (s), dt (s), solver)`` of a flight."""
-        raise NotImplementedError
 
+    @abc.abstractmethod
     def controllers(self, study, base, study_path: Path) -> dict[str, dict]:
         """``{label: controller section}`` the study compares, validated."""
-        raise NotImplementedError
 
+    @abc.abstractmethod
     def runner_config(self, base, section: dict):
         """``(config, controller)`` for :class:`~jaxfc.montecarlo.ChunkRunner`."""
-        raise NotImplementedError
 
+    @abc.abstractmethod
     def build(self, base, controller: dict | None) -> AbstractSystem:
         """The closed loop of ``base`` flown by ``controller`` (a section of
         :meth:`controllers`)."""
-        raise NotImplementedError
 
     def check_base(self, study, base, source: str) -> None:
         """Rules a study's dispersions must meet against its base config."""
 
+    @abc.abstractmethod
     def describe(self, base: dict) -> str:
         """One sentence on the base config (from ``study.json``) for the report."""
-        raise NotImplementedError
 
 
 class PitchKind(LoopKind):
@@ -233,6 +239,12 @@ class LandingKind(LoopKind):
     solver = "heun"
     case = "nominal"
 
+    @property
+    def factors(self) -> set[str]:
+        """The quantities applied as a factor ``1 + value``: the aerodynamic factors, mass
+        and inertia."""
+        return {n for n in self.quantities if n[0] == "C"} | {"mass", "inertia"}
+
     def load_base(self, path, overrides):
         from .landing import load_landing_config
 
@@ -313,7 +325,7 @@ class LandingKind(LoopKind):
                     "distribution"
                 )
         for name, d in study.dispersions.items():
-            if self.quantities[name].unit == "-" and name != "gust_scale":
+            if name in self.factors:
                 low = support(d)[0]
                 if not low > -1:
                     raise C.ConfigError(
