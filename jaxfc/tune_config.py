@@ -62,6 +62,7 @@ from pydantic import Field
 
 from . import study_config as S
 from .config import ConfigError, RunConfig, _Strict, apply_overrides, load_config, validate
+from .loop_kinds import PITCH
 
 __all__ = ["TuneConfig", "load_tuning", "parse_tuning", "TUNING_SECTIONS"]
 
@@ -397,7 +398,7 @@ def load_tuning(path: str | Path, overrides: list[str] | None = None):
 
     base = parse_config(d, source=f"{path.name} (base {base_path.name})")
     study = _dispersion_study(cfg, path.parent, path.name)
-    S._check_wind_needs(study, base, path.name)
+    PITCH.check_base(study, base, path.name)  # the tuner tunes the pitch loop
     _check_tunables(cfg, base, path.name)
     for key in ("margins", "stability_guard"):
         m = getattr(cfg.objective, key)
