@@ -104,15 +104,7 @@ def rerun_case(folder, case: int, controller: str | None = None) -> tuple[Path, 
             {"study": s.name, "case": case, "controller": lab, "parameters": params},
             figures=lambda res, d, t=cfg.run.name: single_run_figures(res, d, title=t),
         )
-        if stored is None:
-            continue
-        row = stored.filter(
-            pc.and_(pc.equal(stored["controller"], lab), pc.equal(stored["case"], case))
-        )
-        if row.num_rows:
-            now = to_report_units(one.metrics)
-            for k in now:
-                diffs[f"{lab}: {k}"] = (float(row[k][0].as_py()), float(now[k]))
+        _compare(stored, lab, case, to_report_units(one.metrics), diffs)
     return out, diffs
 
 

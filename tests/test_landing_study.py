@@ -9,10 +9,12 @@ import jax
 import numpy as np
 import pytest
 
+import stores
+
 from jaxfc import dispersion as D
 from jaxfc.config import ConfigError
 from jaxfc.landing import LANDING_METRICS, build_landing, load_landing_config
-from jaxfc.montecarlo import read_results, run_study
+from jaxfc.montecarlo import run_study
 from jaxfc.study_config import load_study
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -88,18 +90,8 @@ def _study(tmp_path, name="s", cases=8, chunk=4, envelopes=0, extra=""):
     return p
 
 
-def _table(folder):
-    t = read_results(folder)
-    return {c: t[c].to_numpy(zero_copy_only=False) for c in t.column_names}
-
-
-def _assert_same(a, b):
-    assert a.keys() == b.keys()
-    for k in a:
-        if a[k].dtype.kind == "f":
-            assert a[k].tobytes() == b[k].tobytes(), k
-        else:
-            assert list(a[k]) == list(b[k]), k
+_table = stores.table
+_assert_same = stores.assert_same
 
 
 @pytest.fixture(scope="module")

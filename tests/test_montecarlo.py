@@ -10,12 +10,14 @@ import time
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
+
+import stores
 from scipy import stats as sps
 
 from jaxfc import dispersion as D
 from jaxfc import stats
 from jaxfc.config import ConfigError
-from jaxfc.montecarlo import read_results, run_study
+from jaxfc.montecarlo import run_study
 from jaxfc.study_config import build_spec, load_study
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -73,18 +75,8 @@ def _study(tmp_path, name="s", cases=8, chunk=4, extra=""):
 SHORT = ["run.t_final_s=3.0"]
 
 
-def _table(folder):
-    t = read_results(folder)
-    return {c: t[c].to_numpy(zero_copy_only=False) for c in t.column_names}
-
-
-def _assert_same(a, b):
-    assert a.keys() == b.keys()
-    for k in a:
-        if a[k].dtype.kind == "f":
-            assert a[k].tobytes() == b[k].tobytes(), k
-        else:
-            assert list(a[k]) == list(b[k]), k
+_table = stores.table
+_assert_same = stores.assert_same
 
 
 @pytest.fixture(scope="module")
