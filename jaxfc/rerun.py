@@ -87,13 +87,7 @@ def rerun_case(folder, case: int, controller: str | None = None) -> tuple[Path, 
             table,
             devices=jax.local_devices()[:1],
         )
-        metrics, status, fail_time, _ = exact.run(np.array([case]))
-        one = SimulationResult(
-            {k: v[0] for k, v in metrics.items()},
-            status[0],
-            fail_time[0],
-            {k: (v[0] if v.ndim > 1 else v) for k, v in hist.items()},
-        )
+        one = _one_case(exact.run(np.array([case])), hist)
         from .plots import single_run_figures
 
         params = dict(zip(spec.names, map(float, values[0]), strict=True))
@@ -106,6 +100,17 @@ def rerun_case(folder, case: int, controller: str | None = None) -> tuple[Path, 
         )
         _compare(stored, lab, case, to_report_units(one.metrics), diffs)
     return out, diffs
+
+
+def _one_case(flown, hist) -> SimulationResult:
+    """The result of a one-case chunk (``ChunkRunner.run``) with its recorded histories."""
+    metrics, status, fail_time, _ = flown
+    return SimulationResult(
+        {k: v[0] for k, v in metrics.items()},
+        status[0],
+        fail_time[0],
+        {k: (v[0] if v.ndim > 1 else v) for k, v in hist.items()},
+    )
 
 
 def _compare(stored, lab: str, case: int, now: dict, diffs: dict) -> None:
@@ -128,14 +133,9 @@ def _rerun_system(folder, kind, base, meta, lab, spec, case, table):
     one_device = jax.local_devices()[:1]
     section = meta["controllers"][lab]
     runner = ChunkRunner(base, spec, 1, s["seed"], table, one_device, controller=section)
-    metrics, status, fail_time, _ = runner.run(np.array([case]))
+    flown = runner.run(np.array([case]))
     _, hist, values = runner.histories(np.array([case]))
-    one = SimulationResult(
-        {k: v[0] for k, v in metrics.items()},
-        status[0],
-        fail_time[0],
-        {k: (v[0] if v.ndim > 1 else v) for k, v in hist.items()},
-    )
+    one = _one_case(flown, hist)
     params = dict(zip(spec.names, map(float, values[0]), strict=True))
     report = to_report_units(one.metrics, kind.metrics)
     final = folder / "reruns" / f"case{case}-{_slug(lab)}"
