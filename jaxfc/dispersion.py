@@ -33,7 +33,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.scipy.special import ndtr, ndtri
 
-from .landing import _COEFFICIENT_KEYS, _EFFECTOR_SYMBOLS, _perturbation_target
+from .landing import PERTURBATION_KEYS, perturbation_target
 from .linalg import matvec
 from .vehicles.launch_vehicle import _FACTORS as _VEHICLE_FACTORS
 
@@ -240,7 +240,7 @@ QUANTITIES: dict[str, Quantity] = {
 def _aero_factor(key: str):
     """Multiply the HL-20's aerodynamic factor ``key`` (a Table 4.1 perturbation key of
     :func:`jaxfc.landing.perturbed_vehicle`) by ``1 + value``, on top of the base case's."""
-    kind, index = _perturbation_target(key)
+    kind, index = perturbation_target(key)
     field = "datum_factor" if kind == "datum" else "control_factor"
 
     def get(loop):
@@ -297,10 +297,7 @@ def _aero_description(key: str) -> str:
 LANDING_QUANTITIES: dict[str, Quantity] = {
     **{
         key: Quantity(_aero_description(key), "-", _aero_factor(key))
-        for key in (
-            *_COEFFICIENT_KEYS,
-            *(f"{c}_{e}" for c in _COEFFICIENT_KEYS for e in _EFFECTOR_SYMBOLS),
-        )
+        for key in PERTURBATION_KEYS
     },
     "mass": Quantity("vehicle mass, fraction", "-", _scale(lambda lp: lp.plant.vehicle.mass)),
     "inertia": Quantity(

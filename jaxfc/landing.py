@@ -100,9 +100,11 @@ __all__ = [
     "LANDING_STATUS_CHECKS",
     "LandingConfig",
     "LandingLoop",
+    "PERTURBATION_KEYS",
     "build_landing",
     "load_landing_config",
     "parse_landing_config",
+    "perturbation_target",
     "perturbed_vehicle",
     "run_cases",
     "table_metrics",
@@ -119,6 +121,12 @@ CONTROLLERS = ("quadratic", "projection", "barrier")
 (4.40) and barrier Lyapunov (3.58)."""
 _EFFECTOR_SYMBOLS = ("de", "da", "dr", "dfp", "dfn", "ddf")  # EFFECTORS order
 _COEFFICIENT_KEYS = ("Cx", "Cy", "Cz", "Cl", "Cm", "Cn")  # COEFFICIENTS order
+PERTURBATION_KEYS = (
+    *_COEFFICIENT_KEYS,
+    *(f"{c}_{e}" for c in _COEFFICIENT_KEYS for e in _EFFECTOR_SYMBOLS),
+)
+"""Every aerodynamic factor a perturbation can scale: ``Cx .. Cn`` (the datum) and
+``<coefficient>_<effector>`` (an effector's increment), as in ``cases.perturbation``."""
 
 
 # --------------------------------------------------------------------------------------
@@ -499,8 +507,10 @@ class LandingConfig(_Strict):
         raise ConfigError(f"no case named {name!r}; cases: {[c.name for c in self.cases]}")
 
 
-def _perturbation_target(key: str) -> tuple[str, tuple[int, ...]]:
-    """``"Cm"`` -> datum factor of Cm; ``"Cl_da"`` -> control factor (aileron, Cl)."""
+def perturbation_target(key: str) -> tuple[str, tuple[int, ...]]:
+    """``"Cm"`` -> datum factor of Cm; ``"Cl_da"`` -> control factor (aileron, Cl): the
+    factor array and the index a key of :data:`PERTURBATION_KEYS` scales (``KeyError``
+    for any other key)."""
     coef, _, effector = key.partition("_")
     if coef not in _COEFFICIENT_KEYS or (effector and effector not in _EFFECTOR_SYMBOLS):
         raise KeyError(key)
@@ -552,7 +562,7 @@ def _check_rules(cfg: LandingConfig, source: str) -> None:
     for i, c in enumerate(cfg.cases):
         for key in c.perturbation:
             try:
-                _perturbation_target(key)
+                perturbation_target(key)
             except KeyError:
                 raise ConfigError(
                     f"{source}: cases[{i}].perturbation.{key}: unknown coefficient; use "
@@ -614,7 +624,7 @@ def perturbed_vehicle(vehicle: ReentryVehicle, perturbation: dict[str, float]) -
     aero = vehicle.aero
     datum, control = np.asarray(aero.datum_factor).copy(), np.asarray(aero.control_factor).copy()
     for key, fraction in perturbation.items():
-        kind, index = _perturbation_target(key)
+        kind, index = perturbation_target(key)
         (datum if kind == "datum" else control)[index] *= 1.0 + fraction
     aero = eqx.tree_at(
         lambda a: (a.datum_factor, a.control_factor),

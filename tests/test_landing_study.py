@@ -209,7 +209,7 @@ def _leaves(loop):
 
 
 def test_every_dispersable_landing_quantity_changes_the_field_it_names_and_only_it(loop):
-    from jaxfc.landing import _perturbation_target
+    from jaxfc.landing import perturbation_target
 
     base = _leaves(loop)
     assert set(D.LANDING_QUANTITIES) == set(_NAMED) | {
@@ -222,7 +222,7 @@ def test_every_dispersable_landing_quantity_changes_the_field_it_names_and_only_
         if name in _NAMED:
             assert diff == _NAMED[name], (name, diff)
             continue
-        kind, index = _perturbation_target(name)
+        kind, index = perturbation_target(name)
         field = ".plant.vehicle.aero." + ("datum_factor" if kind == "datum" else "control_factor")
         assert diff == {field}, (name, diff)
         moved = np.argwhere(base[field] != changed[field])
