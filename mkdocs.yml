@@ -69,12 +69,14 @@ nav:
   - Tests: tests.md
   - API reference:
       - api/index.md
-      - Simulation: api/simulation.md
-      - Loops and components: api/components.md
+      - The engine: api/simulation.md
+      - Loop components: api/components.md
+      - Vehicles: api/vehicles.md
       - Update laws: api/adaptation.md
+      - Plants: api/plants.md
       - Controllers: api/controllers.md
-      - Plants and vehicles: api/plants.md
       - Analysis and trim: api/analysis.md
+      - Closed loops: api/loops.md
       - Configuration: api/config.md
       - Studies: api/studies.md
       - Tuning: api/tuning.md

@@ -10,7 +10,7 @@ rates: exactly the objective ``jaxfc tune`` compiles.
 Modes compared (each in its own process, so that its peak resident memory is its own):
 
 * ``forward``, ``reverse``, ``reverse_block``, ``reverse_store``: jaxfc's gradient modes
-  (:func:`jaxfc.simulate.simulate`, "Differentiating a flight");
+  (:func:`jaxfc.sim.simulate`, "Differentiating a flight");
 * ``diffrax``: ``jax.value_and_grad`` straight through the flight as it is simulated
   (one ``diffeqsolve`` per frame, diffrax's default checkpointed adjoint): what a user
   of diffrax gets without jaxfc's gradient modes.
@@ -70,8 +70,8 @@ def one_mode(mode: str, cases: int, t_final: float, repeats: int) -> dict:
     import equinox as eqx
     import jax
 
-    from jaxfc import study_config as S
-    from jaxfc.build import build_closed_loop
+    from jaxfc.config import build_closed_loop
+    from jaxfc.studies import _study_config as S
     from jaxfc.studies import with_controller
     from jaxfc.tuning import Objective, ParameterSpace, TuningProblem, dispersed_cases
 

@@ -18,7 +18,7 @@ machine only ever adds time):
   of 1024 cases per device);
 * the same chunk function as ONE SPMD-partitioned program over the sharded chunk (what
   ``jax.jit`` does with a sharded input; bit for bit different from one device, see
-  ``jaxfc/montecarlo.py``), at N = 256;
+  ``jaxfc/studies/_montecarlo.py``), at N = 256;
 * a hand-written ``lax.scan`` Heun integrator of the same JAX vector field, batched the
   same way and sharded over the same devices (the floor for any JAX implementation), at
   N = 256 and N = 4096 (chunks of the same size as jaxfc's);
@@ -58,13 +58,15 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_simulate import hand_scan  # noqa: E402
 from numpy_reference import FlexibleModel, Model, numpy_batched, scipy_per_case  # noqa: E402
 
-from jaxfc import dispersion as D  # noqa: E402
 from jaxfc import xla_setup  # noqa: E402
 from jaxfc.config import PROJECT_CONFIGS, parse_config  # noqa: E402
-from jaxfc.montecarlo import ChunkRunner  # noqa: E402
-from jaxfc.simulate import BatchedSystem, frame_counts  # noqa: E402
-from jaxfc.studies import with_controller  # noqa: E402
-from jaxfc.study_config import load_study  # noqa: E402
+from jaxfc.sim import BatchedSystem, frame_counts  # noqa: E402
+from jaxfc.studies import (
+    ChunkRunner,  # noqa: E402
+    load_study,  # noqa: E402
+    with_controller,  # noqa: E402
+)
+from jaxfc.studies import _dispersion as D  # noqa: E402
 
 STUDIES = {  # study file, the adaptive PID of its controller set
     "flexible": ("default.toml", "Adaptive PID, quadratic"),

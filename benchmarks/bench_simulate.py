@@ -4,7 +4,7 @@ All paths fly the same closed loop (the default study's base case: flexible laun
 vehicle with slosh and bending, actuator, 100 Hz sampled noisy sensors, zero-lag adaptive
 PID, shears and gust; 100 s at the study's step, Heun), for a batch of cases:
 
-* ``jaxfc``: :func:`jaxfc.simulate.simulate` on a :class:`~jaxfc.simulate.BatchedSystem`
+* ``jaxfc``: :func:`jaxfc.sim.simulate` on a :class:`~jaxfc.sim.BatchedSystem`
   (one fixed-step ``diffrax.diffeqsolve`` per autopilot frame over the batched state, the
   per-case vector field vmapped inside, case-last layout, running maxima at every step and
   divergence checks at every frame);
@@ -28,18 +28,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxfc import dispersion as D
 from jaxfc.config import PROJECT_CONFIGS
-from jaxfc.montecarlo import ChunkRunner
-from jaxfc.simulate import BatchedSystem, frame_counts, simulate
-from jaxfc.studies import with_controller
-from jaxfc.study_config import load_study
+from jaxfc.sim import BatchedSystem, frame_counts, simulate
+from jaxfc.studies import ChunkRunner, load_study, with_controller
+from jaxfc.studies import _dispersion as D
 
 
 def hand_scan(system, key, t_final, dt):
     """Heun with the measurement held per frame: the same numerics, none of the extras
     (no diffrax, no running maxima, no status checks). ``system`` is one closed loop or a
-    :class:`~jaxfc.simulate.BatchedSystem` (then ``key`` holds one key per case), laid out
+    :class:`~jaxfc.sim.BatchedSystem` (then ``key`` holds one key per case), laid out
     case-last as jaxfc's simulator lays it out. Returns the IAE metric."""
     if isinstance(system, BatchedSystem):
         system = system.case_last()

@@ -4,10 +4,10 @@ lookup jaxfc uses against ``jnp.interp``.
 
 * ``case_first`` / ``case_last``: ns per case per evaluation of the vmapped vector field
   with the case axis first (``jax.vmap``'s default, what a user gets by vmapping the
-  per-case code) or last (what :func:`jaxfc.simulate.simulate` integrates in);
+  per-case code) or last (what :func:`jaxfc.sim.simulate` integrates in);
 * ``shared_coefficients``: one unbatched evaluation of the vehicle's coefficients at a
   time ``t`` (rigid ``coefficients`` or flexible ``flexible_coefficients``), with
-  :class:`jaxfc.schedule.Schedule`'s hat-weighted lookup of all time tables at once (what
+  :class:`jaxfc.sim.Schedule`'s hat-weighted lookup of all time tables at once (what
   jaxfc does), with one such lookup per time table, and with ``jnp.interp`` (a
   binary-search while loop per table).
 
@@ -25,13 +25,10 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from jaxfc import dispersion as D
-from jaxfc.build import build_closed_loop
-from jaxfc.config import PROJECT_CONFIGS
-from jaxfc.schedule import Schedule
-from jaxfc.simulate import BatchedSystem
-from jaxfc.studies import with_controller
-from jaxfc.study_config import load_study
+from jaxfc.config import PROJECT_CONFIGS, build_closed_loop
+from jaxfc.sim import BatchedSystem, Schedule
+from jaxfc.studies import _dispersion as D
+from jaxfc.studies import load_study, with_controller
 from jaxfc.vehicles import LaunchVehicle
 
 STEPS = 2_000

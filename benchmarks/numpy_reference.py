@@ -14,12 +14,12 @@ from __future__ import annotations
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from jaxfc.linalg import solve_lyapunov
+from jaxfc.sim import solve_lyapunov
 from jaxfc.vehicles import BENDING_COLUMNS, MACH_COLUMNS, SLOSH_COLUMNS, TIME_COLUMNS
 
 
 class Model:
-    """Plain-NumPy copy of one jaxfc :class:`~jaxfc.closed_loop.PitchClosedLoop`."""
+    """Plain-NumPy copy of one jaxfc :class:`~jaxfc.loops.PitchClosedLoop`."""
 
     def __init__(self, loop):
         v = loop.plant.vehicle

@@ -14,8 +14,7 @@ from _cli import ROOT, parse
 from jaxfc.analysis import gain_scheduled_margins
 from jaxfc.config import ActuatorSection, resolve_vehicle_path
 from jaxfc.controllers import design_gain_schedule
-from jaxfc.plots import flexible_parameters_figure, vehicle_figures
-from jaxfc.studies import write_table
+from jaxfc.studies import flexible_parameters_figure, vehicle_figures, write_table
 from jaxfc.vehicles import load_launch_vehicle
 
 TIMES = (5.0, 10.0, 20.0, 30.0, 40.0, 45.0, 50.0, 55.0, 60.0, 70.0, 80.0, 90.0, 100.0)

@@ -24,10 +24,12 @@ import numpy as np  # noqa: E402
 from _cli import ROOT, parse  # noqa: E402
 
 from jaxfc.analysis import closed_loop_poles, loop_margins, perturbed_loop_matrices  # noqa: E402
-from jaxfc.build import build_closed_loop  # noqa: E402
-from jaxfc.config import load_config  # noqa: E402
-from jaxfc.filters import slope_blending_filter  # noqa: E402
-from jaxfc.studies import (  # noqa: E402
+from jaxfc.components import slope_blending_filter  # noqa: E402
+from jaxfc.config import (
+    build_closed_loop,  # noqa: E402
+    load_config,  # noqa: E402
+)
+from jaxfc.studies import (
     SECTION_3_5_2_RANGES,
     corner_values,
     load_controllers,

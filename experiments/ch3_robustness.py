@@ -26,8 +26,8 @@ from _ch3 import CONTROLLERS, PANELS, overlay_figures, split_cases  # noqa: E402
 from _cli import ROOT  # noqa: E402
 
 from jaxfc.config import load_config  # noqa: E402
-from jaxfc.metrics import Status  # noqa: E402
-from jaxfc.studies import (  # noqa: E402
+from jaxfc.sim import Status  # noqa: E402
+from jaxfc.studies import (
     find_threshold,
     fly_perturbed,
     load_controllers,

@@ -23,12 +23,21 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from _cli import ROOT, parse  # noqa: E402
 
-from jaxfc.build import build_closed_loop, case_key  # noqa: E402
-from jaxfc.config import load_config  # noqa: E402
-from jaxfc.metrics import Status  # noqa: E402
-from jaxfc.runner import simulate_config  # noqa: E402
-from jaxfc.simulate import BatchedSystem, simulate  # noqa: E402
-from jaxfc.studies import with_controller, write_table  # noqa: E402
+from jaxfc.config import (  # noqa: E402
+    build_closed_loop,
+    case_key,
+    load_config,  # noqa: E402
+)
+from jaxfc.sim import (  # noqa: E402
+    BatchedSystem,
+    Status,  # noqa: E402
+    simulate,
+)
+from jaxfc.studies import (  # noqa: E402
+    simulate_config,  # noqa: E402
+    with_controller,
+    write_table,
+)
 
 # Safe (position deg, rate deg/s) limits of the actuator model (the physical ones are 8 deg,
 # 10 deg/s), mu, and the rate-gyro noise (deg/s, 1 sigma): the config's mu = 10 and noise

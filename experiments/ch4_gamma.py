@@ -15,7 +15,8 @@ import argparse
 import csv
 from pathlib import Path
 
-from jaxfc.landing import CONTROLLERS, build_landing, load_landing_config, run_cases, table_metrics
+from jaxfc.config import CONTROLLERS, build_landing, load_landing_config
+from jaxfc.studies import run_cases, table_metrics
 
 ROOT = Path(__file__).resolve().parent.parent
 MULTIPLIERS = (1.0, 2.5, 5.0, 10.0)

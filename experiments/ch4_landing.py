@@ -24,15 +24,9 @@ import numpy as np
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from jaxfc.landing import (  # noqa: E402
-    CONTROLLERS,
-    build_landing,
-    load_landing_config,
-    run_cases,
-    table_metrics,
-)
-from jaxfc.runner import cpu_isa, package_versions  # noqa: E402
-from jaxfc.trim import lateral_directional_model, short_period_model, trim  # noqa: E402
+from jaxfc.analysis import lateral_directional_model, short_period_model, trim  # noqa: E402
+from jaxfc.config import CONTROLLERS, build_landing, load_landing_config
+from jaxfc.studies import cpu_isa, package_versions, run_cases, table_metrics  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 LABELS = {"barrier": "Barrier Lyapunov", "projection": "Projection", "quadratic": "Quadratic"}

@@ -65,15 +65,17 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from jaxfc.studies import write_table  # noqa: E402
-from jaxfc.tune_config import load_tuning  # noqa: E402
-from jaxfc.tuning.optimise import (  # noqa: E402
+from jaxfc.tuning import (  # noqa: E402
     Acceptance,
+    build_problem,
     cmaes,
+    load_tuning,
     nelder_mead,
     optimise,
     random_search,
+    tuned_config,
 )
-from jaxfc.tuning.run import _portable, _study_toml, build_problem, tuned_config  # noqa: E402
+from jaxfc.tuning._run import _portable, _study_toml  # noqa: E402
 
 PROBLEMS = {
     "a": "flexible_adaptive_pd.toml",

@@ -23,8 +23,10 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from jaxfc.studies import write_table  # noqa: E402
-from jaxfc.tuning.report import evaluations_to_reach  # noqa: E402
-from jaxfc.tuning.run import run_tuning  # noqa: E402
+from jaxfc.tuning import (  # noqa: E402
+    evaluations_to_reach,
+    run_tuning,
+)
 
 COLUMNS = {
     "method": "Method",

@@ -9,8 +9,8 @@ execution, where at the step sizes of a flight simulation the dispatches cost mo
 the arithmetic (``benchmarks/bench_montecarlo.py`` measures the difference; docs/benchmarks.md
 gives the figures).
 Only loops free of library and host calls qualify, which is why jaxfc keeps those out of
-its loops (:func:`jaxfc.linalg.solve_small`, the frame-local time of
-:func:`jaxfc.simulate.simulate`).
+its loops (:func:`jaxfc.sim.solve_small`, the frame-local time of
+:func:`jaxfc.sim.simulate`).
 
 The option changes how XLA compiles, so results change in the last bits, as between XLA
 versions; they stay bit for bit the same across chunk sizes and device counts.

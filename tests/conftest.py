@@ -27,8 +27,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 @pytest.fixture(scope="session")
 def vehicle():
-    from jaxfc.build import load_vehicle_cached
-    from jaxfc.config import resolve_vehicle_path
+    from jaxfc.config import load_vehicle_cached, resolve_vehicle_path
 
     return load_vehicle_cached(str(resolve_vehicle_path("slv_generic")))
 

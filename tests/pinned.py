@@ -3,7 +3,7 @@ regenerates its reference file (tests/data/make_pinned.py), so both fly the same
 
 * The default study (``configs/studies/default.toml``): every autopilot, the cases of
   :data:`CASES`, flown over the full horizon through the study's own chunk program
-  (:class:`~jaxfc.montecarlo.ChunkRunner`) in ONE chunk of :data:`CHUNK` cases on one
+  (:class:`~jaxfc.studies.ChunkRunner`) in ONE chunk of :data:`CHUNK` cases on one
   device. Per-case results are bit for bit the same across small chunks (2, 4, 8: a small
   chunk is padded to 8 at run time) and device counts, but not necessarily between a chunk
   of 8 and the study's chunk of 512, so the reference is what this chunk flies. Every
@@ -57,22 +57,20 @@ def bits(a) -> dict:
 
 
 def study_hash(study_path=DEFAULT_STUDY) -> str:
-    """The study's hash as :func:`jaxfc.montecarlo.run_study` stores it (the resolved
+    """The study's hash as :func:`jaxfc.studies.run_study` stores it (the resolved
     study, base run config with its vehicle file's contents, and autopilots)."""
-    from jaxfc.study_config import load_study
-    from jaxfc.study_config import study_hash as hash_of
+    from jaxfc.studies import load_study
+    from jaxfc.studies import study_hash as hash_of
 
     return hash_of(*load_study(study_path))
 
 
 def study_runners(study_path=DEFAULT_STUDY):
     """``{label: ChunkRunner}``: one runner (one compile) per autopilot, as
-    :func:`jaxfc.montecarlo.run_study` builds them, on one device, chunk :data:`CHUNK`."""
+    :func:`jaxfc.studies.run_study` builds them, on one device, chunk :data:`CHUNK`."""
     import jax
 
-    from jaxfc.montecarlo import ChunkRunner
-    from jaxfc.studies import with_controller
-    from jaxfc.study_config import build_spec, load_study
+    from jaxfc.studies import ChunkRunner, build_spec, load_study, with_controller
 
     study, base, controllers = load_study(study_path)
     s = study.study
@@ -106,8 +104,9 @@ def fly_cases(runner, cases=CASES) -> dict:
 def ch2_rows(controllers=CH2_CONTROLLERS) -> list[dict]:
     """Rows of Table 2.1 as :func:`jaxfc.studies.comparison_study` computes them, for the
     named autopilots only (its table, without writing files or figures)."""
-    from jaxfc import config as C
-    from jaxfc.studies import _table_rows, compare_controllers, load_controllers
+    from jaxfc.config import _run as C
+    from jaxfc.studies import compare_controllers, load_controllers
+    from jaxfc.studies._comparisons import _table_rows
 
     cfg = C.load_config(CH2_CONFIG)
     table = load_controllers(CH2_CONTROLLER_SET, keyed=True)
@@ -119,7 +118,8 @@ def ch4_rows(controller=CH4_CONTROLLER) -> list[dict]:
     """Rows of Table 4.2 for one update law as ``experiments/ch4_landing.py`` computes
     them: the Table 4.1 cases and the nominal vehicle with gusts as ONE batch (``fly``),
     then ``table_metrics`` per case (``write_tables``)."""
-    from jaxfc.landing import build_landing, load_landing_config, run_cases, table_metrics
+    from jaxfc.config import build_landing, load_landing_config
+    from jaxfc.studies import run_cases, table_metrics
 
     cfg = load_landing_config(CH4_CONFIG)
     cases = [c.name for c in cfg.cases]
@@ -149,7 +149,7 @@ def same_cell(stored: str, value, rtol: float = 0.0) -> bool:
     return s == value or abs(value - s) <= rtol * abs(s)
 
 
-# Between CPUs of different instruction sets (jaxfc.runner.cpu_isa) XLA emits different
+# Between CPUs of different instruction sets (jaxfc.studies.cpu_isa) XLA emits different
 # code (vector width, fused multiply-adds), and a 6-DoF landing of 60 s carries the last-bit
 # differences to about 1e-6 relative: seen between an AVX-512 and an AVX2 machine, at most
 # 2.5e-6 over Table 4.2. On the instruction set that made a table, it must match to the bit.

@@ -3,7 +3,7 @@ bit-for-bit comparison of two of them."""
 
 from __future__ import annotations
 
-from jaxfc.montecarlo import read_results
+from jaxfc.studies import read_results
 
 
 def table(folder) -> dict:

@@ -6,14 +6,14 @@ import numpy as np
 import pytest
 
 from jaxfc.config import ConfigError, load_config
-from jaxfc.metrics import to_report_units
-from jaxfc.runner import simulate_config
+from jaxfc.loops import to_report_units
 from jaxfc.studies import (
     corner_values,
     find_threshold,
     fly_perturbed,
     nominal_and_corners,
     perturbed_configs,
+    simulate_config,
     with_controller,
     worst_case,
 )

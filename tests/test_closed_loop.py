@@ -5,10 +5,11 @@ import json
 import numpy as np
 import pytest
 
-from jaxfc.cli import main
+from jaxfc.app import main
 from jaxfc.config import load_config
-from jaxfc.metrics import INTEGRAL_METRICS, PEAK_METRICS, Status
-from jaxfc.runner import simulate_config
+from jaxfc.loops import INTEGRAL_METRICS, PEAK_METRICS
+from jaxfc.sim import Status
+from jaxfc.studies import simulate_config
 
 RUN = """
 [run]

@@ -2,7 +2,7 @@
 
 import pytest
 
-from jaxfc.cli import main
+from jaxfc.app import main
 from jaxfc.config import ConfigError, load_config, parse_config
 
 BASE = """
@@ -113,7 +113,7 @@ def test_cli_bad_config_leaves_no_run_folder(tmp_path, capsys):
 
 
 def test_flexible_plant_and_its_perturbations_are_wired(tmp_path):
-    from jaxfc.build import build_closed_loop
+    from jaxfc.config import build_closed_loop
     from jaxfc.plants import FlexiblePitchPlant
 
     p = _write(tmp_path, BASE)
@@ -135,7 +135,7 @@ def test_flexible_plant_and_its_perturbations_are_wired(tmp_path):
 
 
 def test_flexible_dispersions_need_the_flexible_plant(tmp_path):
-    from jaxfc.study_config import load_study
+    from jaxfc.studies import load_study
 
     study = tmp_path / "s.toml"
     base = _write(tmp_path, BASE, "base.toml")

@@ -5,8 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxfc.build import build_wind
-from jaxfc.config import ConfigError, SyntheticWindSection
+from jaxfc.config import ConfigError, SyntheticWindSection, build_wind
 
 
 def test_shears_and_gust_have_the_specified_shape(vehicle):

@@ -56,7 +56,7 @@ def test_site_builds_strict_with_every_page(site):
 
 def test_api_reference_is_rendered_from_the_docstrings(site):
     simulation = (site / "api/simulation/index.html").read_text(encoding="utf-8")
-    for name in ("jaxfc.simulate.simulate", "jaxfc.simulate.FixedStepRK"):
+    for name in ("jaxfc.sim.simulate", "jaxfc.sim.FixedStepRK"):
         assert f'id="{name}"' in simulation, name
     laws = (site / "api/adaptation/index.html").read_text(encoding="utf-8")
     for name in ("jaxfc.adaptation.QuadraticLaw", "jaxfc.adaptation.ProjectionLaw"):
@@ -64,10 +64,9 @@ def test_api_reference_is_rendered_from_the_docstrings(site):
 
 
 def test_configuration_reference_lists_the_models_keys(site):
-    from jaxfc.config import RunConfig
-    from jaxfc.landing import LandingConfig
-    from jaxfc.study_config import StudyConfig
-    from jaxfc.tune_config import TuneConfig
+    from jaxfc.config import LandingConfig, RunConfig
+    from jaxfc.studies import StudyConfig
+    from jaxfc.tuning import TuneConfig
 
     page = (site / "configuration/index.html").read_text(encoding="utf-8")
     for model in (RunConfig, StudyConfig, TuneConfig, LandingConfig):

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from jaxfc.config import ConfigError, load_config
-from jaxfc.runner import simulate_config
+from jaxfc.studies import simulate_config
 
 ROOT = __import__("pathlib").Path(__file__).resolve().parent.parent
 BASE = ROOT / "configs" / "runs" / "flexible_wind_guidance.toml"
@@ -56,8 +56,8 @@ def test_estimator_settings_are_validated():
 
 
 def test_the_ekf_flies_in_a_batched_study_chunk():
-    from jaxfc import dispersion as D
-    from jaxfc.montecarlo import ChunkRunner
+    from jaxfc.studies import ChunkRunner
+    from jaxfc.studies import _dispersion as D
 
     cfg = load_config(BASE, ["run.t_final_s=2.0", *EKF])
     spec = D.DispersionSpec(("rate_noise",), (D.Uniform(0.02, 0.1),), None)

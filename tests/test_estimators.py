@@ -17,7 +17,7 @@ import pytest
 import scipy.linalg as sla
 import scipy.stats as st
 
-from jaxfc.estimators import EstimatorState, ExtendedKalmanFilter, PassThrough
+from jaxfc.components import EstimatorState, ExtendedKalmanFilter, PassThrough
 
 MU_ALPHA, MU_C = 2.0, 3.0  # 1/s^2
 MODE_FREQUENCY, MODE_DAMPING = 2 * np.pi * 2.0, 0.01  # rad/s, lightly damped 2 Hz mode

@@ -1,4 +1,4 @@
-"""jaxfc's fixed-step Runge-Kutta solver (jaxfc.simulate.FixedStepRK) against diffrax's
+"""jaxfc's fixed-step Runge-Kutta solver (jaxfc.sim.FixedStepRK) against diffrax's
 own steps and the analytic solution of a linear ODE."""
 
 import diffrax
@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxfc.simulate import FixedStepRK
+from jaxfc.sim import FixedStepRK
 
 LAM = jnp.array([[-1.0, 4.0], [-4.0, -1.0]])  # damped oscillator: exp(LAM t) is known
 

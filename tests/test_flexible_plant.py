@@ -365,8 +365,7 @@ def test_mode_shape_sign_is_a_relabelling_but_the_sensor_slope_sign_is_not(vehic
 
 
 def test_closed_loop_measures_what_the_flexible_plant_senses(vehicle, tmp_path):
-    from jaxfc.build import build_closed_loop
-    from jaxfc.config import load_config
+    from jaxfc.config import build_closed_loop, load_config
 
     cfg_path = tmp_path / "run.toml"
     cfg_path.write_text(
@@ -384,7 +383,7 @@ def test_closed_loop_measures_what_the_flexible_plant_senses(vehicle, tmp_path):
 
 
 def test_flexible_parameters_figure_is_written(vehicle, tmp_path):
-    from jaxfc.plots import flexible_parameters_figure
+    from jaxfc.studies import flexible_parameters_figure
 
     (path,) = flexible_parameters_figure(vehicle, tmp_path)
     assert path.name == "flexible_parameters.png" and path.stat().st_size > 10_000

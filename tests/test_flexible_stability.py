@@ -14,12 +14,10 @@ from jaxfc.analysis import (
     loop_response,
     perturbed_loop_matrices,
 )
-from jaxfc.build import build_closed_loop
-from jaxfc.config import ConfigError, load_config
-from jaxfc.filters import slope_blending_filter
-from jaxfc.metrics import Status
-from jaxfc.runner import simulate_config
-from jaxfc.studies import SECTION_3_5_2_RANGES, corner_values
+from jaxfc.components import slope_blending_filter
+from jaxfc.config import ConfigError, build_closed_loop, load_config
+from jaxfc.sim import Status
+from jaxfc.studies import SECTION_3_5_2_RANGES, corner_values, simulate_config
 from jaxfc.vehicles import perturb
 
 RANGES = SECTION_3_5_2_RANGES

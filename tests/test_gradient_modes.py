@@ -13,10 +13,17 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxfc.build import build_closed_loop
-from jaxfc.config import ConfigError, load_config
-from jaxfc.simulate import GRADIENT_MODES, BatchedSystem, nearest_divisor, simulate
-from jaxfc.system import NON_FINITE, AbstractSystem, Metric, first_failure
+from jaxfc.config import ConfigError, build_closed_loop, load_config
+from jaxfc.sim import (
+    GRADIENT_MODES,
+    NON_FINITE,
+    AbstractSystem,
+    BatchedSystem,
+    Metric,
+    first_failure,
+    nearest_divisor,
+    simulate,
+)
 from jaxfc.tuning import (
     FORWARD_MAX_TUNABLES,
     Objective,
@@ -216,8 +223,7 @@ def test_bad_modes_are_refused_before_tracing():
     ],
 )
 def test_bad_gradient_settings_in_a_tuning_config_are_refused(override, message):
-    from jaxfc.tune_config import load_tuning
-    from jaxfc.tuning.run import build_problem
+    from jaxfc.tuning import build_problem, load_tuning
 
     path = ROOT / "configs" / "tuning" / "quick_rigid.toml"
     with pytest.raises(ConfigError, match=message):

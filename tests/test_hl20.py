@@ -18,13 +18,7 @@ import pytest
 import tomli_w
 from scipy.optimize import brentq, minimize_scalar
 
-from jaxfc.vehicles.hl20 import (
-    COEFFICIENTS,
-    EFFECTORS,
-    ControlMixer,
-    deflections,
-    load_reentry_vehicle,
-)
+from jaxfc.vehicles import COEFFICIENTS, EFFECTORS, ControlMixer, deflections, load_reentry_vehicle
 
 ROOT = Path(__file__).resolve().parent.parent
 TOML = ROOT / "configs" / "vehicles" / "hl20.toml"

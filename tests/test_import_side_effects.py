@@ -44,9 +44,12 @@ def _probe(**env):
 @pytest.mark.parametrize("opt_out", [False, True])
 def test_importing_every_module_changes_only_xla_flags(opt_out):
     got = _probe(JAXFC_XLA_DEFAULTS="0") if opt_out else _probe()
-    assert {"jaxfc.cli", "jaxfc.plots", "jaxfc.report", "jaxfc.tuning.report"} <= set(
-        got["modules"]
-    )
+    assert {
+        "jaxfc.app._cli",
+        "jaxfc.studies._plots",
+        "jaxfc.studies._report",
+        "jaxfc.tuning._report",
+    } <= set(got["modules"])
     if opt_out:
         assert got["environ"] == [] and got["xla_flags"] == ""
     else:

@@ -6,17 +6,12 @@ import tomllib
 import numpy as np
 import pytest
 
-from jaxfc.config import ConfigError
+from jaxfc.analysis import lateral_directional_model, short_period_model, trim
+from jaxfc.config import ConfigError, build_landing, parse_landing_config
 from jaxfc.controllers import channel_design, channel_poles
-from jaxfc.landing import (
-    build_landing,
-    parse_landing_config,
-    perturbed_vehicle,
-    run_cases,
-    table_metrics,
-)
-from jaxfc.plants.rlv import RLVPlant
-from jaxfc.trim import lateral_directional_model, short_period_model, trim
+from jaxfc.plants import RLVPlant
+from jaxfc.studies import run_cases, table_metrics
+from jaxfc.vehicles import perturbed_vehicle
 
 DEG = np.pi / 180.0
 

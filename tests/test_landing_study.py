@@ -8,14 +8,12 @@ import equinox as eqx
 import jax
 import numpy as np
 import pytest
-
 import stores
 
-from jaxfc import dispersion as D
-from jaxfc.config import ConfigError
-from jaxfc.landing import LANDING_METRICS, build_landing, load_landing_config
-from jaxfc.montecarlo import run_study
-from jaxfc.study_config import load_study
+from jaxfc.config import ConfigError, build_landing, load_landing_config
+from jaxfc.loops import LANDING_METRICS
+from jaxfc.studies import _dispersion as D
+from jaxfc.studies import load_study, run_study
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BASE = os.path.join(ROOT, "configs", "landing", "approach.toml").replace("\\", "/")
@@ -132,7 +130,7 @@ def test_chunk_size_invariance_bit_for_bit(tmp_path, reference):
 
 
 def test_resume_after_a_partial_store_gives_the_same_store(tmp_path, reference):
-    from jaxfc.store import record_file
+    from jaxfc.studies import record_file
 
     _, ref = reference
     study, out = _study(tmp_path, name="partial", chunk=2), tmp_path / "out"
@@ -151,7 +149,7 @@ def test_resume_after_a_partial_store_gives_the_same_store(tmp_path, reference):
 def test_rerun_reproduces_the_stored_case(reference):
     import json
 
-    from jaxfc.rerun import rerun_case
+    from jaxfc.studies import rerun_case
 
     folder, _ = reference
     out, diffs = rerun_case(folder, 5)
@@ -163,8 +161,8 @@ def test_rerun_reproduces_the_stored_case(reference):
 
 
 def test_report_and_cli_on_a_landing_study(tmp_path, reference):
-    from jaxfc.cli import main
-    from jaxfc.report import write_report
+    from jaxfc.app import main
+    from jaxfc.studies import write_report
 
     folder, _ = reference
     report = write_report(folder).read_text()
@@ -209,7 +207,7 @@ def _leaves(loop):
 
 
 def test_every_dispersable_landing_quantity_changes_the_field_it_names_and_only_it(loop):
-    from jaxfc.landing import perturbation_target
+    from jaxfc.vehicles import perturbation_target
 
     base = _leaves(loop)
     assert set(D.LANDING_QUANTITIES) == set(_NAMED) | {

@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxfc.linalg import dot, matmul, matvec, quadratic, solve_lyapunov, solve_small, vecmat
+from jaxfc.sim import dot, matmul, matvec, quadratic, solve_lyapunov, solve_small, vecmat
 
 RNG = np.random.default_rng(3)
 

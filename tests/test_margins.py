@@ -52,8 +52,7 @@ def test_margins_are_where_closed_loop_roots_cross_the_axis(vehicle, pole, t):
 
 
 def _loop(plant, kind, extra=()):
-    from jaxfc.build import build_closed_loop
-    from jaxfc.config import load_config
+    from jaxfc.config import build_closed_loop, load_config
 
     root = __import__("pathlib").Path(__file__).resolve().parent.parent
     over = [

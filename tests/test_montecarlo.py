@@ -10,15 +10,13 @@ import time
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
-
 import stores
 from scipy import stats as sps
 
-from jaxfc import dispersion as D
-from jaxfc import stats
 from jaxfc.config import ConfigError
-from jaxfc.montecarlo import run_study
-from jaxfc.study_config import build_spec, load_study
+from jaxfc.studies import _dispersion as D
+from jaxfc.studies import _stats as stats
+from jaxfc.studies import build_spec, load_study, run_study
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BASE = os.path.join(ROOT, "configs", "runs", "ch2_wind_guidance.toml").replace("\\", "/")
@@ -113,7 +111,7 @@ def test_device_count_invariance_bit_for_bit(tmp_path, reference):
         import jaxfc  # first, as documented: it sets its XLA option before JAX starts
         import jax
         assert jax.device_count() == 2, jax.devices()
-        from jaxfc.montecarlo import run_study
+        from jaxfc.studies import run_study
         run_study({str(study)!r}, {str(tmp_path / "out")!r}, {SHORT!r}, progress=False)
         """
     )
@@ -128,7 +126,7 @@ def test_resume_after_a_kill_gives_the_same_store(tmp_path, reference):
     _, ref = reference
     study = _study(tmp_path, name="killed", cases=8, chunk=2)
     out = tmp_path / "out"
-    cmd = [sys.executable, "-m", "jaxfc.cli", "mc", str(study), *SHORT, "--out", str(out)]
+    cmd = [sys.executable, "-m", "jaxfc", "mc", str(study), *SHORT, "--out", str(out)]
     proc = subprocess.Popen(
         cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True
     )
@@ -166,7 +164,7 @@ def test_a_diverging_case_is_flagged_while_the_others_complete(tmp_path):
 
 
 def test_rerun_reproduces_the_stored_case(reference):
-    from jaxfc.rerun import rerun_case
+    from jaxfc.studies import rerun_case
 
     folder, ref = reference
     out, diffs = rerun_case(folder, 5)
@@ -295,7 +293,7 @@ def test_wind_quantity_needs_a_synthetic_wind(tmp_path):
 
 
 def test_cli_mc_and_report(tmp_path):
-    from jaxfc.cli import main
+    from jaxfc.app import main
 
     study = (
         _study(tmp_path, name="cli", cases=4, chunk=4, extra="")
@@ -321,8 +319,7 @@ def test_every_dispersable_quantity_changes_its_physical_field():
     import equinox as eqx
     import jax
 
-    from jaxfc.build import build_closed_loop
-    from jaxfc.config import load_config
+    from jaxfc.config import build_closed_loop, load_config
 
     loop = build_closed_loop(load_config(BASE, ["vehicle.plant=flexible"]))
     base_leaves = jax.tree_util.tree_leaves(eqx.filter(loop, eqx.is_array))
@@ -345,8 +342,7 @@ def test_flexible_study_case_is_bit_for_bit_the_same_alone_and_in_a_chunk():
     import jax
 
     from jaxfc.config import PROJECT_CONFIGS
-    from jaxfc.montecarlo import ChunkRunner
-    from jaxfc.studies import with_controller
+    from jaxfc.studies import ChunkRunner, with_controller
 
     study, base, controllers = load_study(PROJECT_CONFIGS / "studies" / "default.toml")
     cfg = with_controller(base, controllers["Adaptive PID, BLF"], save_history=False)
@@ -363,9 +359,9 @@ def flex_chunks(devices):
     \"\"\"32 cases of the default study's loop over 2 s, in two chunks of 16 on ``devices``.\"\"\"
     import numpy as np
     from jaxfc.config import PROJECT_CONFIGS
-    from jaxfc.montecarlo import ChunkRunner
+    from jaxfc.studies import ChunkRunner
     from jaxfc.studies import with_controller
-    from jaxfc.study_config import build_spec, load_study
+    from jaxfc.studies import build_spec, load_study
     study, base, controllers = load_study(
         PROJECT_CONFIGS / "studies" / "default.toml", ["run.t_final_s=2.0"]
     )
@@ -379,12 +375,15 @@ def flex_chunks(devices):
 """
 
 # The same chunks in a process of N host devices: python -c FLEX_DEVICES N out.npz
-FLEX_DEVICES = FLEX_CHUNKS + """
+FLEX_DEVICES = (
+    FLEX_CHUNKS
+    + """
 import sys, jax, numpy as np
 jax.config.update("jax_num_cpu_devices", int(sys.argv[1]))
 import jaxfc  # before the device query below starts JAX's backend (jaxfc.xla_setup)
 np.savez(sys.argv[2], **flex_chunks(jax.local_devices()))
 """
+)
 
 
 def test_flexible_study_is_bit_for_bit_the_same_on_one_and_two_devices(tmp_path):
@@ -417,8 +416,7 @@ def test_every_default_study_loop_is_free_of_library_and_host_calls():
     import jax.numpy as jnp
 
     from jaxfc.config import PROJECT_CONFIGS
-    from jaxfc.montecarlo import ChunkRunner
-    from jaxfc.studies import with_controller
+    from jaxfc.studies import ChunkRunner, with_controller
 
     study, base, controllers = load_study(
         PROJECT_CONFIGS / "studies" / "default.toml", ["run.t_final_s=0.1"]

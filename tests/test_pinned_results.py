@@ -10,11 +10,11 @@ that writes the table, and commit both with the reason.
 import json
 import os
 
+import pinned as P
 import pytest
 
-import pinned as P
 from jaxfc import xla_setup
-from jaxfc.runner import cpu_isa
+from jaxfc.studies import cpu_isa
 
 REFERENCE = json.loads(P.REFERENCE.read_text())
 LABELS = list(REFERENCE["controllers"])

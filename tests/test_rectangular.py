@@ -16,9 +16,9 @@ from jaxfc.adaptation import (
     RectangularProjectionLaw,
     rectangular_project,
 )
-from jaxfc.controllers.mrac import StateCommandRegressor, StateFeedbackMRAC
-from jaxfc.linalg import solve_lyapunov
-from jaxfc.reference import SecondOrderReference
+from jaxfc.components import SecondOrderReference
+from jaxfc.controllers import StateCommandRegressor, StateFeedbackMRAC
+from jaxfc.sim import solve_lyapunov
 
 
 def test_projection_inequality_4_33_holds_on_random_samples():

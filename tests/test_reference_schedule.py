@@ -7,8 +7,13 @@ import numpy as np
 import pytest
 
 from jaxfc import IntegralReference, SecondOrderReference
-from jaxfc.build import build_closed_loop
-from jaxfc.config import ConfigError, load_config, parse_config, resolve_vehicle_path
+from jaxfc.config import (
+    ConfigError,
+    build_closed_loop,
+    load_config,
+    parse_config,
+    resolve_vehicle_path,
+)
 from jaxfc.controllers import design_gain_schedule, matching_gains
 
 KNOTS = jnp.array([0.0, 40.0, 60.0, 100.0])

@@ -10,8 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxfc.plants.rlv import STATE_NAMES, RLVPlant, Wind, body_from_ned
-from jaxfc.trim import (
+from jaxfc.analysis import (
     FLIGHT_STATE_NAMES,
     flight_model,
     lateral_directional_model,
@@ -20,7 +19,8 @@ from jaxfc.trim import (
     short_period_model,
     trim,
 )
-from jaxfc.vehicles.hl20 import load_reentry_vehicle
+from jaxfc.plants import STATE_NAMES, RLVPlant, Wind, body_from_ned
+from jaxfc.vehicles import load_reentry_vehicle
 
 TOML = Path(__file__).resolve().parent.parent / "configs" / "vehicles" / "hl20.toml"
 DEG = math.pi / 180.0

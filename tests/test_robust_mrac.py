@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from jaxfc.config import ConfigError, load_config
-from jaxfc.runner import simulate_config
+from jaxfc.studies import simulate_config
 
 ROOT = __import__("pathlib").Path(__file__).resolve().parent.parent
 BASE = ROOT / "configs" / "runs" / "flexible_wind_guidance.toml"

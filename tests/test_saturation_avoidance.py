@@ -6,10 +6,9 @@ import numpy as np
 import pytest
 
 from jaxfc.analysis import batched_loop_matrices, classical_margins, loop_response
-from jaxfc.build import build_closed_loop
-from jaxfc.config import ConfigError, load_config
-from jaxfc.metrics import Status
-from jaxfc.runner import simulate_config
+from jaxfc.config import ConfigError, build_closed_loop, load_config
+from jaxfc.sim import Status
+from jaxfc.studies import simulate_config
 
 SAFE_POSITION_DEG, SAFE_RATE_DEG_S = 8.0, 3.0
 # The rigid vehicle through the pitch-over of the typical guidance command, without noise:

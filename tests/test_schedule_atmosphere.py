@@ -5,7 +5,7 @@ import pytest
 from ambiance import Atmosphere
 
 from jaxfc import Schedule, StandardAtmosphere
-from jaxfc.schedule import check_table
+from jaxfc.sim import check_table
 
 
 def test_schedule_interpolates_and_clamps():

@@ -6,9 +6,7 @@ import numpy as np
 import pytest
 
 from jaxfc.config import PROJECT_CONFIGS
-from jaxfc.montecarlo import ChunkRunner
-from jaxfc.studies import with_controller
-from jaxfc.study_config import build_spec, load_study
+from jaxfc.studies import ChunkRunner, build_spec, load_study, with_controller
 
 # The continuous metrics; the times on limits count samples and are not step-smooth.
 CONTINUOUS = ("iae", "control_effort", "peak_deflection", "peak_alpha", "peak_attitude_error")

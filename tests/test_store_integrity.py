@@ -19,12 +19,11 @@ import pyarrow.parquet as pq
 import pytest
 from test_montecarlo import SHORT, _assert_same, _study, _table
 
-from jaxfc import montecarlo as M
-from jaxfc import store
-from jaxfc.cli import main
+from jaxfc.app import main
 from jaxfc.config import config_hash
-from jaxfc.montecarlo import ChunkRunner
-from jaxfc.store import StoreError, StudyLock, check_store, read_results
+from jaxfc.studies import ChunkRunner, StoreError, StudyLock, check_store, read_results
+from jaxfc.studies import _montecarlo as M
+from jaxfc.studies import _store as store
 
 FLOWN = []  # the first case of every chunk flown, in order
 
@@ -329,8 +328,7 @@ def test_a_float64_study_builds_and_traces_in_float64_and_cannot_resume_a_float3
     import jax
     import jax.numpy as jnp
 
-    from jaxfc.studies import with_controller
-    from jaxfc.study_config import build_spec, load_study, study_hash
+    from jaxfc.studies import build_spec, load_study, study_hash, with_controller
 
     ref, _ = reference
     folder = _copy(ref, tmp_path)

@@ -1,4 +1,4 @@
-"""The system protocol (jaxfc.system): what a system must implement, that a simulation's
+"""The system protocol (jaxfc.sim): what a system must implement, that a simulation's
 metrics are the ones the system declares (a first-order lag with known integrals), that a
 wrapped system flies as the system it wraps, and that the loops' declarations are the
 ones their consumers read (the pitch loop's tables, the landing loop's Table 4.2)."""
@@ -13,21 +13,24 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxfc import metrics as M
-from jaxfc.closed_loop import PITCH_METRICS, PitchClosedLoop
-from jaxfc.landing import LANDING_METRICS, LandingLoop, parse_landing_config, table_metrics
-from jaxfc.simulate import BatchedSystem, SimulationResult, simulate
-from jaxfc.system import (
+from jaxfc.config import parse_landing_config
+from jaxfc.loops import LANDING_METRICS, PITCH_METRICS, LandingLoop, PitchClosedLoop
+from jaxfc.loops import _pitch_metrics as M
+from jaxfc.sim import (
     NON_FINITE,
     AbstractSystem,
     AbstractWrappedSystem,
+    BatchedSystem,
     Metric,
+    SimulationResult,
     Status,
     StatusCheck,
     first_failure,
     integral_metrics,
     peak_metrics,
+    simulate,
 )
+from jaxfc.studies import table_metrics
 from jaxfc.tuning import SurrogateLoop
 
 TAU = 0.5  # s, the lag's time constant
@@ -447,7 +450,7 @@ def test_the_landing_declaration_maps_onto_its_table_values(landing_cfg):
 
 
 def test_the_landing_loops_state_and_peaks_match_its_declaration(landing_cfg):
-    from jaxfc.landing import build_landing
+    from jaxfc.config import build_landing
 
     loop = build_landing(landing_cfg, "quadratic", gusts=False)
     assert isinstance(loop, LandingLoop) and loop.metrics is LANDING_METRICS

@@ -9,11 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from jaxfc.build import build_closed_loop
-from jaxfc.cli import main
-from jaxfc.config import ConfigError, load_config
-from jaxfc.tune_config import load_tuning
-from jaxfc.tuning.run import build_problem
+from jaxfc.app import main
+from jaxfc.config import ConfigError, build_closed_loop, load_config
+from jaxfc.tuning import build_problem, load_tuning
 
 ROOT = Path(__file__).resolve().parent.parent
 QUICK = ROOT / "configs" / "tuning" / "quick_rigid.toml"

@@ -8,23 +8,24 @@ import numpy as np
 import pytest
 
 from jaxfc.analysis import loop_margins, loop_matrices
-from jaxfc.build import build_closed_loop, load_vehicle_cached
-from jaxfc.config import load_config
-from jaxfc.metrics import INTEGRAL_METRICS, PEAK_METRICS
-from jaxfc.simulate import SimulationResult
+from jaxfc.config import build_closed_loop, load_config, load_vehicle_cached
+from jaxfc.loops import INTEGRAL_METRICS, PEAK_METRICS
+from jaxfc.sim import SimulationResult
 from jaxfc.tuning import (
+    SURROGATE_INTEGRALS,
     Bounds,
     Objective,
     ParameterSpace,
     TuningProblem,
     aggregate,
+    crossings,
     dispersed_cases,
     finite_difference,
+    margin_values,
     nelder_mead,
-    optimise,
     random_search,
 )
-from jaxfc.tuning.objective import SURROGATE_INTEGRALS, crossings, margin_values
+from jaxfc.tuning import optimise
 
 ROOT = __import__("pathlib").Path(__file__).resolve().parent.parent
 RUNS = ROOT / "configs" / "runs"
@@ -222,8 +223,8 @@ def test_derivative_free_baselines_find_the_toy_optimum_within_their_budget():
 
 
 def test_dispersed_training_cases_are_the_cases_a_study_with_that_seed_flies():
-    from jaxfc import study_config as S
-    from jaxfc.montecarlo import ChunkRunner
+    from jaxfc.studies import ChunkRunner
+    from jaxfc.studies import _study_config as S
 
     study, base, _ = S.load_study(ROOT / "configs" / "studies" / "slv_rigid_dispersion.toml")
     spec = S.build_spec(study)

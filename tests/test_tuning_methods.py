@@ -7,7 +7,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxfc.tuning import Acceptance, cmaes, lbfgs, optimise, optimise_starts
+from jaxfc.tuning import Acceptance, cmaes, lbfgs, optimise_starts
+from jaxfc.tuning import optimise
 
 
 def _toy(f):
@@ -194,10 +195,8 @@ def test_cmaes_treats_a_diverged_candidate_as_a_bad_one():
 
 
 def test_stability_guard_gradient_equals_its_central_difference_float64():
-    from jaxfc.build import build_closed_loop, load_vehicle_cached
-    from jaxfc.config import load_config
-    from jaxfc.tuning import ParameterSpace, StabilityGuard
-    from jaxfc.tuning.objective import stability_penalty
+    from jaxfc.config import build_closed_loop, load_config, load_vehicle_cached
+    from jaxfc.tuning import ParameterSpace, StabilityGuard, stability_penalty
 
     with jax.enable_x64(True):
         load_vehicle_cached.cache_clear()
@@ -252,8 +251,7 @@ SMALL = [
 
 @pytest.fixture(scope="module")
 def small_problem():
-    from jaxfc.tune_config import load_tuning
-    from jaxfc.tuning.run import build_problem
+    from jaxfc.tuning import build_problem, load_tuning
 
     cfg, base, study = load_tuning(QUICK, SMALL)
     problem, _ = build_problem(cfg, base, study)
@@ -362,7 +360,7 @@ def test_a_population_batch_gives_each_candidate_its_result_bit_for_bit(small_pr
 )
 def test_bad_method_configs_are_refused_naming_field_value_and_rule(overrides, message):
     from jaxfc.config import ConfigError
-    from jaxfc.tune_config import load_tuning
+    from jaxfc.tuning import load_tuning
 
     with pytest.raises(ConfigError, match=message):
         load_tuning(QUICK, overrides)
@@ -370,7 +368,7 @@ def test_bad_method_configs_are_refused_naming_field_value_and_rule(overrides, m
 
 def test_cmaes_on_a_single_tuned_number_is_refused(tmp_path):
     from jaxfc.config import ConfigError
-    from jaxfc.tune_config import load_tuning
+    from jaxfc.tuning import load_tuning
 
     text = QUICK.read_text().replace("../runs/ch2_guidance.toml", str(RUNS / "ch2_guidance.toml"))
     start, end = text.index("[tunables.gamma]"), text.index("[objective]")
@@ -385,7 +383,7 @@ def test_cmaes_on_a_single_tuned_number_is_refused(tmp_path):
 
 
 def test_the_new_methods_parse_from_a_tuning_file():
-    from jaxfc.tune_config import load_tuning
+    from jaxfc.tuning import load_tuning
 
     cfg, _, _ = load_tuning(
         QUICK,
@@ -411,7 +409,7 @@ def test_the_new_methods_parse_from_a_tuning_file():
 
 @pytest.fixture(scope="module")
 def lbfgs_cmaes_folder(tmp_path_factory):
-    from jaxfc.cli import main
+    from jaxfc.app import main
 
     out = tmp_path_factory.mktemp("tune_methods")
     args = [
@@ -465,10 +463,9 @@ def test_the_comparison_problems_have_the_sizes_and_objectives_they_state():
     9 knots, 4 Gammas, projection bound, dead-zone width) on the mean, (c) the same on the
     CVaR at alpha = 0.9; and (b) starts at the constant chapter-3 dead-zone design: its
     flat schedule's loop has the constant design's vector field to the bit."""
-    from jaxfc.build import build_closed_loop
+    from jaxfc.config import build_closed_loop
     from jaxfc.studies import load_controllers, with_controller
-    from jaxfc.tune_config import load_tuning
-    from jaxfc.tuning.run import build_problem
+    from jaxfc.tuning import build_problem, load_tuning
 
     sizes = {}
     for name in ("flexible_adaptive_pd", "flexible_schedule", "flexible_schedule_cvar"):
@@ -499,12 +496,9 @@ def test_the_comparison_problems_have_the_sizes_and_objectives_they_state():
 
 def test_a_design_leaving_the_projections_inner_set_is_penalised_and_zero_inside():
     """Re-matching the initial gains to a tuned reference model can push them out of the
-    ellipsoidal projection's inner set (a config jaxfc.build refuses): the objective's
+    ellipsoidal projection's inner set (a config jaxfc.config refuses): the objective's
     penalty is zero while their load stays under PROJECTION_LOAD and grows past it."""
-    from jaxfc.tune_config import load_tuning
-    from jaxfc.tuning.parameters import projection_load
-    from jaxfc.tuning.problem import PROJECTION_LOAD
-    from jaxfc.tuning.run import build_problem
+    from jaxfc.tuning import PROJECTION_LOAD, build_problem, load_tuning, projection_load
 
     cfg, base, study = load_tuning(
         ROOT / "configs" / "tuning" / "flexible_schedule.toml", ["train.cases=2"]
@@ -523,6 +517,6 @@ def test_a_design_leaving_the_projections_inner_set_is_penalised_and_zero_inside
     omega[0] = 7.5
     tuned = problem.space.apply(problem.loop, problem.space.from_values({**values, "omega": omega}))
     load = float(projection_load(tuned))
-    assert load > 1.0  # jaxfc.build would refuse this design
+    assert load > 1.0  # jaxfc.config would refuse this design
     penalty = float(problem._margins(tuned, problem.crossings(z0))[0])
     assert penalty == pytest.approx(1.0e4 * (load - PROJECTION_LOAD) ** 2, rel=1e-5)

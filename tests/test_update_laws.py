@@ -28,9 +28,9 @@ from jaxfc.adaptation import (
     mu_modified_command,
     project,
 )
-from jaxfc.controllers.mrac import StateCommandRegressor, StateFeedbackMRAC, matching_gains
-from jaxfc.linalg import solve_lyapunov
-from jaxfc.reference import AbstractReferenceModel
+from jaxfc.components import AbstractReferenceModel
+from jaxfc.controllers import StateCommandRegressor, StateFeedbackMRAC, matching_gains
+from jaxfc.sim import solve_lyapunov
 
 MU_ALPHA, MU_C = 4.5, 3.6  # the frozen, unstable design point of the rigid SLV (1/s^2)
 PD_REGRESSOR = StateCommandRegressor(negate_state=True, include_command=True)  # [-x, u_c]
@@ -639,13 +639,16 @@ def test_law_chains_are_walked_through_every_wrapper():
     """``law_chain`` goes through every wrapper (dead zone, ellipsoidal and rectangular
     projection) to the gradient law they modify, which the tuner reads ``Gamma`` from."""
     from jaxfc.adaptation import AbstractWrappedLaw, RectangularProjectionLaw, law_chain
-    from jaxfc.tuning.parameters import _base_law, _law_of
+    from jaxfc.tuning._parameters import _base_law, _law_of
 
     base = QuadraticLaw(jnp.array([1.0, 2.0]))
     box = RectangularProjectionLaw(base, -jnp.ones((2, 1)), jnp.ones((2, 1)), 0.1)
     nested = DeadZone(ProjectionLaw(base, jnp.array([2.0]), 0.1), radius=1e-3, delta=0.5)
-    for law, kinds in ((box, (RectangularProjectionLaw, QuadraticLaw)),
-                       (nested, (DeadZone, ProjectionLaw, QuadraticLaw)), (base, (QuadraticLaw,))):
+    for law, kinds in (
+        (box, (RectangularProjectionLaw, QuadraticLaw)),
+        (nested, (DeadZone, ProjectionLaw, QuadraticLaw)),
+        (base, (QuadraticLaw,)),
+    ):
         chain = list(law_chain(law))
         assert tuple(type(w) for w in chain) == kinds
         assert all(isinstance(w, AbstractWrappedLaw) for w in chain[:-1])

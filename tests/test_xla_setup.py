@@ -60,7 +60,7 @@ def test_this_process_runs_with_the_option():
 
 
 def test_cpu_isa_names_the_widest_vector_extension_and_fma():
-    from jaxfc.runner import cpu_isa
+    from jaxfc.studies import cpu_isa
 
     avx512 = "processor : 0\nflags : fpu sse4_2 avx avx2 fma avx512f avx512bw\n"
     avx2 = "processor : 0\nflags : fpu sse4_2 avx avx2 fma\n"

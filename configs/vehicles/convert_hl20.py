@@ -41,7 +41,7 @@ import sys
 import tomllib
 from pathlib import Path
 
-from jaxfc.vehicles.hl20 import EFFECTOR_SECTIONS
+from jaxfc.vehicles import EFFECTOR_SECTIONS
 
 TOML_PATH = Path(__file__).resolve().with_name("hl20.toml")
 SUPPORTED_FILE_VERSIONS = ("1.0",)

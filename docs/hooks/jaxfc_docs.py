@@ -10,6 +10,10 @@
   read from the model itself, so the reference cannot drift from the code; a line
   ``<!-- config-names: module:REGISTRY -->`` by a table of a registry's names (dispersed
   quantities, tunables, objective terms, metrics).
+* API reference: a line ``<!-- api-layer: jaxfc.<layer> -->`` is replaced by the layer's
+  reference: for each of its private modules, in the order the layer imports them, the
+  module's docstring and every public object it defines, each under the public name the
+  layer re-exports. A name added to a layer is therefore documented without editing a page.
 """
 
 from __future__ import annotations
@@ -33,6 +37,7 @@ FIGURE = re.compile(r"\]\((figures/[^)\s]+)\)")
 MARKER = re.compile(r"^<!-- config-reference: (\S+):(\w+)(?: (\S+))? -->$", re.M)
 ROLE = re.compile(r":(?:class|func|meth|mod|data|attr|exc|obj):<code>(~?)([^<]+)</code>")
 NAMES = re.compile(r"^<!-- config-names: (\S+):(\w+) -->$", re.M)
+LAYER = re.compile(r"^<!-- api-layer: (\S+) -->$", re.M)
 
 
 # --------------------------------------------------------------------------------------
@@ -72,8 +77,66 @@ def on_page_content(html, page, config, files):
 
 
 def on_page_markdown(markdown, page, config, files):
+    markdown = LAYER.sub(lambda m: _layer(m.group(1)), markdown)
     markdown = MARKER.sub(lambda m: _reference(m.group(1), m.group(2), m.group(3)), markdown)
     return NAMES.sub(lambda m: _names(m.group(1), m.group(2)), markdown)
+
+
+# --------------------------------------------------------------------------------------
+# API reference of a layer
+# --------------------------------------------------------------------------------------
+
+
+def layer_modules(layer: str) -> dict[str, list[str]]:
+    """``{private module: [public names it defines, in source order]}`` of a layer, the
+    modules in the order the layer's ``__init__`` imports them."""
+    package = importlib.import_module(layer)
+    out: dict[str, list[str]] = {}
+    for name in vars(package):
+        obj = getattr(package, name)
+        if name.startswith("_") or isinstance(obj, types.ModuleType):
+            continue
+        home = _home(layer, name)
+        if home is not None:
+            out.setdefault(home, []).append(name)
+    for module, names in out.items():
+        source = inspect.getsource(importlib.import_module(module))
+        names.sort(key=lambda n: _position(source, n))
+    return out
+
+
+def _home(layer: str, name: str) -> str | None:
+    """The private module of ``layer`` that defines ``name`` (by source text, so that
+    constants are found as well as classes and functions)."""
+    package = importlib.import_module(layer)
+    for path in sorted(Path(package.__file__).parent.glob("_*.py")):
+        if path.stem.startswith("__"):
+            continue
+        module = f"{layer}.{path.stem}"
+        text = path.read_text(encoding="utf-8")
+        if _position(text, name) < len(text):
+            return module
+    return None
+
+
+def _position(source: str, name: str) -> int:
+    m = re.search(rf"^(?:class |def |@\w+\s*\n(?:def |class ))?{re.escape(name)}\b[\s(:=\[]", source, re.M)
+    m = m or re.search(rf"^(?:class|def) {re.escape(name)}\b", source, re.M)
+    return m.start() if m else len(source)
+
+
+def _layer(layer: str) -> str:
+    modules = layer_modules(layer)
+    if not modules:
+        raise PluginError(f"api-layer: {layer} re-exports nothing")
+    hidden = "    options:\n      members: false\n      show_root_heading: false\n"
+    hidden += "      show_root_toc_entry: false\n"
+    out = [f"::: {layer}\n{hidden}"]
+    for module, names in modules.items():
+        title = module.rsplit(".", 1)[-1].strip("_").replace("_", " ").capitalize()
+        out.append(f"## {title}\n\n::: {module}\n{hidden}")
+        out.extend(f"::: {layer}.{n}\n    options:\n      show_root_full_path: false\n" for n in names)
+    return "\n".join(out)
 
 
 def _import(module: str, name: str):

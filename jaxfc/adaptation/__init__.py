@@ -22,21 +22,21 @@ laws of the form ``Theta' = Gamma Y`` implement :class:`AbstractGradientLaw`. Re
     ProjectionLaw(BarrierLaw(gamma, m_weight, f_max), theta_max, eps)  # BLF, bounded gains
 """
 
-from .barrier import BarrierLaw as BarrierLaw
-from .base import AbstractGradientLaw as AbstractGradientLaw
-from .base import AbstractUpdateLaw as AbstractUpdateLaw
-from .base import AbstractWrappedLaw as AbstractWrappedLaw
-from .base import AdaptationContext as AdaptationContext
-from .base import law_chain as law_chain
-from .dead_zone import DeadZone as DeadZone
-from .dead_zone import dead_zone_modulation as dead_zone_modulation
-from .dead_zone import dead_zone_radius as dead_zone_radius
-from .mu_modification import PositiveMuModification as PositiveMuModification
-from .mu_modification import ProjectedActuatorModel as ProjectedActuatorModel
-from .mu_modification import mu_modified_command as mu_modified_command
-from .projection import EllipsoidBound as EllipsoidBound
-from .projection import ProjectionLaw as ProjectionLaw
-from .projection import project as project
-from .quadratic import QuadraticLaw as QuadraticLaw
-from .rectangular import RectangularProjectionLaw as RectangularProjectionLaw
-from .rectangular import rectangular_project as rectangular_project
+from ._base import AbstractGradientLaw as AbstractGradientLaw
+from ._base import AbstractUpdateLaw as AbstractUpdateLaw
+from ._base import AbstractWrappedLaw as AbstractWrappedLaw
+from ._base import AdaptationContext as AdaptationContext
+from ._base import law_chain as law_chain
+from ._quadratic import QuadraticLaw as QuadraticLaw
+from ._projection import EllipsoidBound as EllipsoidBound
+from ._projection import project as project
+from ._projection import ProjectionLaw as ProjectionLaw
+from ._rectangular import rectangular_project as rectangular_project
+from ._rectangular import RectangularProjectionLaw as RectangularProjectionLaw
+from ._dead_zone import dead_zone_modulation as dead_zone_modulation
+from ._dead_zone import dead_zone_radius as dead_zone_radius
+from ._dead_zone import DeadZone as DeadZone
+from ._barrier import BarrierLaw as BarrierLaw
+from ._mu_modification import mu_modified_command as mu_modified_command
+from ._mu_modification import PositiveMuModification as PositiveMuModification
+from ._mu_modification import ProjectedActuatorModel as ProjectedActuatorModel

@@ -1,13 +1,20 @@
 """Autopilots: gain-scheduled PD/PID, model-reference adaptive PD/PID and the re-entry
 vehicle's MIMO MRAC."""
 
-from .base import AbstractController as AbstractController
-from .gain_scheduled import GainScheduledPID as GainScheduledPID
-from .gain_scheduled import design_gain_schedule as design_gain_schedule
-from .mrac import MRAC as MRAC
-from .mrac import adaptive_pd as adaptive_pd
-from .mrac import adaptive_pid as adaptive_pid
-from .mrac import matching_gains as matching_gains
-from .rlv_mrac import RLVAdaptiveAutopilot as RLVAdaptiveAutopilot
-from .rlv_mrac import channel_design as channel_design
-from .rlv_mrac import channel_poles as channel_poles
+from ._base import AbstractController as AbstractController
+from ._gain_scheduled import design_gain_schedule as design_gain_schedule
+from ._gain_scheduled import GainScheduledPID as GainScheduledPID
+from ._mrac import adaptive_pd as adaptive_pd
+from ._mrac import adaptive_pid as adaptive_pid
+from ._mrac import matching_gains as matching_gains
+from ._mrac import MRAC as MRAC
+from ._mrac import Regressor as Regressor
+from ._mrac import StateCommandRegressor as StateCommandRegressor
+from ._mrac import StateFeedbackMRAC as StateFeedbackMRAC
+from ._rlv_mrac import channel_design as channel_design
+from ._rlv_mrac import channel_poles as channel_poles
+from ._rlv_mrac import LATERAL_STATES as LATERAL_STATES
+from ._rlv_mrac import LinearReference as LinearReference
+from ._rlv_mrac import LONGITUDINAL_STATES as LONGITUDINAL_STATES
+from ._rlv_mrac import RLVAdaptiveAutopilot as RLVAdaptiveAutopilot
+from ._rlv_mrac import StateCommandBiasRegressor as StateCommandBiasRegressor

@@ -1,48 +1,86 @@
 """Gradient-based tuning of autopilot hyperparameters through the closed loop.
 
-* :mod:`~jaxfc.tuning.parameters` - what can be tuned (:data:`TUNABLES`) and the
+* :mod:`~jaxfc.tuning` - what can be tuned (:data:`TUNABLES`) and the
   positivity/bounds reparameterisation (:class:`ParameterSpace`).
-* :mod:`~jaxfc.tuning.objective` - objective terms from the simulator's metrics, smooth
+* :mod:`~jaxfc.tuning` - objective terms from the simulator's metrics, smooth
   surrogates of the saturation metrics, robust aggregation (mean, worst-k, CVaR) and
   frozen-time margin penalties, the stability guard (a barrier on the least-damped
   frozen-time closed-loop pole).
-* :mod:`~jaxfc.tuning.problem` - a closed loop, tunables, objective and dispersed case
+* :mod:`~jaxfc.tuning` - a closed loop, tunables, objective and dispersed case
   batches, with one compiled ``value_and_grad`` and one compiled forward evaluation
   (and, when asked for, the same for a population of candidates flown as one batch).
-* :mod:`~jaxfc.tuning.optimise` - the optax loop with a NaN/inf guard, step acceptance
+* :mod:`~jaxfc.tuning` - the optax loop with a NaN/inf guard, step acceptance
   (backtracking) and early stopping, L-BFGS with a zoom line search, multi-start, and
   the derivative-free baselines (CMA-ES, Nelder-Mead, random search).
-* :mod:`~jaxfc.tuning.run` - ``jaxfc tune``: a tuning config to a tuning folder (tuned
+* :mod:`~jaxfc.tuning` - ``jaxfc tune``: a tuning config to a tuning folder (tuned
   run config, report, figures).
 
 The gradient goes through the whole nonlinear, time-varying, saturating loop, in forward
 mode (one tangent per tunable) or reverse mode (frames or blocks of frames
-rematerialised): :func:`~jaxfc.simulate.simulate` says how each mode keeps the flight,
-:func:`~jaxfc.tuning.problem.gradient_mode` which one ``"auto"`` picks.
+rematerialised): :func:`~jaxfc.sim.simulate` says how each mode keeps the flight,
+:func:`~jaxfc.tuning.gradient_mode` which one ``"auto"`` picks.
 """
 
-from .objective import TERMS as TERMS
-from .objective import MarginRequirement as MarginRequirement
-from .objective import Objective as Objective
-from .objective import StabilityGuard as StabilityGuard
-from .objective import SurrogateLoop as SurrogateLoop
-from .objective import aggregate as aggregate
-from .optimise import Acceptance as Acceptance
-from .optimise import cmaes as cmaes
-from .optimise import finite_difference as finite_difference
-from .optimise import lbfgs as lbfgs
-from .optimise import nelder_mead as nelder_mead
-from .optimise import optimise as optimise
-from .optimise import optimise_starts as optimise_starts
-from .optimise import random_search as random_search
-from .parameters import TUNABLES as TUNABLES
-from .parameters import Bounds as Bounds
-from .parameters import ParameterSpace as ParameterSpace
-from .parameters import Tunable as Tunable
-from .parameters import get_parameters as get_parameters
-from .parameters import set_parameters as set_parameters
-from .problem import FORWARD_MAX_TUNABLES as FORWARD_MAX_TUNABLES
-from .problem import CaseBatch as CaseBatch
-from .problem import TuningProblem as TuningProblem
-from .problem import dispersed_cases as dispersed_cases
-from .problem import gradient_mode as gradient_mode
+from ._parameters import Bounds as Bounds
+from ._parameters import get_parameters as get_parameters
+from ._parameters import ParameterSpace as ParameterSpace
+from ._parameters import projection_load as projection_load
+from ._parameters import rematch_initial_gains as rematch_initial_gains
+from ._parameters import set_parameters as set_parameters
+from ._parameters import Tunable as Tunable
+from ._parameters import TUNABLES as TUNABLES
+from ._objective import aggregate as aggregate
+from ._objective import case_terms as case_terms
+from ._objective import crossings as crossings
+from ._objective import MARGIN_KEYS as MARGIN_KEYS
+from ._objective import margin_penalty as margin_penalty
+from ._objective import margin_values as margin_values
+from ._objective import MarginRequirement as MarginRequirement
+from ._objective import Objective as Objective
+from ._objective import stability_penalty as stability_penalty
+from ._objective import StabilityGuard as StabilityGuard
+from ._objective import SURROGATE_INTEGRALS as SURROGATE_INTEGRALS
+from ._objective import SurrogateLoop as SurrogateLoop
+from ._objective import TERMS as TERMS
+from ._objective import worst_pole as worst_pole
+from ._problem import CaseBatch as CaseBatch
+from ._problem import dispersed_cases as dispersed_cases
+from ._problem import FORWARD_MAX_TUNABLES as FORWARD_MAX_TUNABLES
+from ._problem import gradient_mode as gradient_mode
+from ._problem import PROJECTION_LOAD as PROJECTION_LOAD
+from ._problem import PROJECTION_WEIGHT as PROJECTION_WEIGHT
+from ._problem import TuningProblem as TuningProblem
+from ._optimise import Acceptance as Acceptance
+from ._optimise import cmaes as cmaes
+from ._optimise import finite_difference as finite_difference
+from ._optimise import lbfgs as lbfgs
+from ._optimise import make_optimizer as make_optimizer
+from ._optimise import nelder_mead as nelder_mead
+from ._optimise import optimise as optimise
+from ._optimise import optimise_starts as optimise_starts
+from ._optimise import random_search as random_search
+from ._optimise import spread_starts as spread_starts
+from ._config import AcceptSpec as AcceptSpec
+from ._config import BaselineSection as BaselineSection
+from ._config import BoundsSpec as BoundsSpec
+from ._config import CasesSection as CasesSection
+from ._config import Count as Count
+from ._config import Finite as Finite
+from ._config import load_tuning as load_tuning
+from ._config import MarginSpec as MarginSpec
+from ._config import ObjectiveSection as ObjectiveSection
+from ._config import OptimizerSection as OptimizerSection
+from ._config import parse_tuning as parse_tuning
+from ._config import Positive as Positive
+from ._config import StabilityGuardSpec as StabilityGuardSpec
+from ._config import TuneConfig as TuneConfig
+from ._config import TUNING_SECTIONS as TUNING_SECTIONS
+from ._config import TuningSection as TuningSection
+from ._run import build_problem as build_problem
+from ._run import run_tuning as run_tuning
+from ._run import tuned_config as tuned_config
+from ._report import baseline_figure as baseline_figure
+from ._report import evaluations_to_reach as evaluations_to_reach
+from ._report import KEY_TERMS as KEY_TERMS
+from ._report import trajectories_figure as trajectories_figure
+from ._report import write_tuning_report as write_tuning_report

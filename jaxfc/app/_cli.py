@@ -1,0 +1,220 @@
+"""Command line.
+
+* ``jaxfc run [CONFIG] [key=value ...]``: one closed-loop run -> a run folder. Without
+  CONFIG, the embedded default run (``jaxfc/presets/default_run.toml``).
+* ``jaxfc mc [STUDY] [key=value ...] [--resume]``: a Monte Carlo dispersion study -> a
+  study folder with a Parquet results store and its report. Without STUDY, the default
+  study (``configs/studies/default.toml``). The study's base config picks the loop: a run
+  config flies the launch vehicle, a landing config (``[scenario]``, no ``[run]``) the
+  HL-20's approach and landing (``configs/studies/landing.toml``; :mod:`jaxfc.studies`).
+  ``jaxfc report`` reads the loop kind from the study folder's ``study.json``.
+* ``jaxfc mc rerun STUDY_FOLDER --case N [--controller LABEL]``: re-fly one case of a
+  study with full time histories and figures.
+* ``jaxfc report STUDY_FOLDER``: (re)write the study report.
+* ``jaxfc tune [CONFIG] [key=value ...]``: tune an autopilot's hyperparameters by
+  gradients through the closed loop -> a tuning folder with the tuned run config and its
+  report (see :mod:`jaxfc.tuning`). Without CONFIG, the small default tuning
+  (``configs/tuning/quick_rigid.toml``).
+
+The defaults, the vehicle files and every file under ``configs/`` ship with the package
+(:data:`jaxfc.config.PROJECT_CONFIGS`), so an installed jaxfc runs them from any folder.
+
+Errors in a config are reported, with the field, the value and the rule, before
+anything is compiled, and exit with status 2. Errors of a study folder's store (a
+damaged chunk, a failed write such as a full disk, a folder another study is writing
+into; see :mod:`jaxfc.studies`) are reported naming the file and exit with status 3.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from importlib import resources
+from pathlib import Path
+
+from ..config._run import ConfigError, load_config
+from ..studies._store import StoreError
+
+DEFAULT_CONFIG = "default_run.toml"
+DEFAULT_STUDY = ("studies", "default.toml")  # under jaxfc.config.PROJECT_CONFIGS
+DEFAULT_TUNING = ("tuning", "quick_rigid.toml")
+
+
+def _default_config_path() -> Path:
+    return Path(str(resources.files("jaxfc") / "presets" / DEFAULT_CONFIG))
+
+
+def _cmd_run(args) -> int:
+    from ..studies._runner import run_config
+
+    path = Path(args.config) if args.config else _default_config_path()
+    cfg = load_config(path, args.overrides)
+    print(
+        f"jaxfc run: {cfg.run.name} ({cfg.controller.kind}, {cfg.run.t_final_s:g} s, "
+        f"dt {cfg.run.dt_s:g} s) ...",
+        flush=True,
+    )
+    folder = run_config(cfg, args.out, plots=not args.no_plots)
+    summary = json.loads((folder / "metrics.json").read_text())["metrics"]
+    for k, v in summary.items():
+        print(f"  {k:24s} {v:.6g}" if isinstance(v, float) else f"  {k:24s} {v}")
+    print(f"wrote {folder}")
+    return 0
+
+
+def _use_cpu_cores(requested: int | None) -> None:
+    """Present the CPU to JAX as one device per core (or ``requested`` devices), so that a
+    study's chunks are sharded over all of them; left alone when ``XLA_FLAGS`` already
+    chooses a device count or JAX has started its backend."""
+    import os
+
+    import jax
+
+    if requested is None:
+        if "xla_force_host_platform_device_count" in os.environ.get("XLA_FLAGS", ""):
+            return
+        requested = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
+    if requested < 1:
+        raise ConfigError(f"--devices = {requested}: must be >= 1")
+    try:
+        jax.config.update("jax_num_cpu_devices", requested)
+    except RuntimeError as err:  # the backend is already running (e.g. called from Python)
+        print(f"jaxfc: note: keeping JAX's devices ({err})", file=sys.stderr)
+
+
+def _cmd_mc(args) -> int:
+    from ..config._run import PROJECT_CONFIGS
+    from ..studies._montecarlo import run_study
+    from ..studies._report import write_report
+
+    path = Path(args.study) if args.study else PROJECT_CONFIGS.joinpath(*DEFAULT_STUDY)
+    _use_cpu_cores(args.devices)
+    folder = run_study(path, args.out, args.overrides, resume=args.resume)
+    report = write_report(folder)
+    print(f"wrote {folder} (report: {report})")
+    return 0
+
+
+def _cmd_rerun(args) -> int:
+    from ..studies._rerun import rerun_case
+
+    folder, diffs = rerun_case(args.study, args.case, args.controller)
+    print(f"wrote {folder}")
+    for k, v in diffs.items():
+        print(f"  {k:24s} stored {v[0]:.6g}  re-flown {v[1]:.6g}")
+    return 0
+
+
+def _cmd_report(args) -> int:
+    from ..studies._report import write_report
+
+    print(f"wrote {write_report(args.study)}")
+    return 0
+
+
+def _cmd_tune(args) -> int:
+    from ..config._run import PROJECT_CONFIGS
+    from ..tuning._run import run_tuning
+
+    path = Path(args.config) if args.config else PROJECT_CONFIGS.joinpath(*DEFAULT_TUNING)
+    folder = run_tuning(path, args.out, args.overrides, progress=not args.no_progress)
+    info = json.loads((folder / "tuning.json").read_text())
+    for split in ("train", "validation"):
+        print(
+            f"  {split:10s} objective {info['before'][split]['objective']:.6g} -> "
+            f"{info['after'][split]['objective']:.6g}"
+        )
+    print(f"  tuned      {info['tuned']}")
+    print(f"wrote {folder} (tuned config: {folder / 'tuned.toml'})")
+    return 0
+
+
+def _split_overrides(args, positional: str) -> None:
+    """``jaxfc run key=value`` (no file) is the default config with overrides."""
+    first = getattr(args, positional)
+    if first and "=" in first and not Path(first).exists():
+        args.overrides = [first, *args.overrides]
+        setattr(args, positional, None)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = argparse.ArgumentParser(prog="jaxfc", description="jaxfc: flight-control simulation")
+    sub = parser.add_subparsers(dest="command", required=True)
+    p_run = sub.add_parser("run", help="simulate one config and write a run folder")
+    p_run.add_argument("config", nargs="?", help="run config (TOML); default: embedded")
+    p_run.add_argument("overrides", nargs="*", help="section.key=value overrides")
+    p_run.add_argument("--out", default="runs", help="folder for run folders (default: runs)")
+    p_run.add_argument("--no-plots", action="store_true", help="skip figures")
+    p_mc = sub.add_parser("mc", help="run a Monte Carlo study (or: mc rerun STUDY --case N)")
+    p_mc.add_argument("study", nargs="?", help="study config (TOML); default: the default study")
+    p_mc.add_argument("overrides", nargs="*", help="section.key=value overrides")
+    p_mc.add_argument(
+        "--out", default="studies", help="folder for study folders (default: studies)"
+    )
+    p_mc.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue an interrupted study: fly the missing chunks, and re-fly any chunk "
+        "found damaged (its checksum or row count differs from its record; the damaged "
+        "file is kept in damaged/)",
+    )
+    p_mc.add_argument(
+        "--devices",
+        type=int,
+        default=None,
+        help="CPU devices to shard the cases over (default: one per core)",
+    )
+    p_rerun = argparse.ArgumentParser(
+        prog="jaxfc mc rerun",
+        description="Re-fly one case of a study with full time histories and figures, and "
+        "compare its metrics with the stored ones. The stored chunk holding the case is "
+        "verified first; a damaged one is refused, naming it.",
+    )
+    p_rerun.add_argument("study", help="study folder")
+    p_rerun.add_argument("--case", type=int, required=True)
+    p_rerun.add_argument("--controller", default=None, help="controller label (default: all)")
+    p_rep = sub.add_parser(
+        "report",
+        help="write the report of a study folder (a damaged store is refused, naming the chunks)",
+        description="Write report.md and its figures into a study folder. Every chunk is "
+        "verified against the checksum and row count recorded when it was written; a "
+        "damaged store (a truncated, changed or foreign chunk) is refused, naming each "
+        "damaged chunk, and `jaxfc mc STUDY --resume` repairs it. Stores written before "
+        "checksums were recorded are checked for readability, row counts and cases.",
+    )
+    p_rep.add_argument("study", help="study folder")
+    p_tune = sub.add_parser("tune", help="tune controller hyperparameters through the loop")
+    p_tune.add_argument(
+        "config",
+        nargs="?",
+        help="tuning config (TOML), e.g. configs/tuning/*.toml; default: quick_rigid.toml",
+    )
+    p_tune.add_argument("overrides", nargs="*", help="section.key=value overrides")
+    p_tune.add_argument(
+        "--out", default="tuning", help="folder for tuning folders (default: tuning)"
+    )
+    p_tune.add_argument("--no-progress", action="store_true", help="no progress bar")
+    try:
+        if argv[:2] == ["mc", "rerun"]:
+            return _cmd_rerun(p_rerun.parse_args(argv[2:]))
+        args = parser.parse_args(argv)
+        if args.command == "run":
+            _split_overrides(args, "config")
+        if args.command == "mc":
+            _split_overrides(args, "study")
+        if args.command == "tune":
+            _split_overrides(args, "config")
+        commands = {"run": _cmd_run, "mc": _cmd_mc, "report": _cmd_report, "tune": _cmd_tune}
+        return commands[args.command](args)
+    except (ConfigError, FileNotFoundError) as err:
+        print(f"jaxfc: error: {err}", file=sys.stderr)
+        return 2
+    except StoreError as err:
+        print(f"jaxfc: error: {err}", file=sys.stderr)
+        return 3
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,289 @@
+"""Validated configs -> modules. The only place where config sections meet core code.
+
+Degrees in the config become radians here, once.
+"""
+
+from __future__ import annotations
+
+import functools
+from pathlib import Path
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..adaptation._barrier import BarrierLaw
+from ..adaptation._dead_zone import DeadZone
+from ..adaptation._mu_modification import PositiveMuModification, ProjectedActuatorModel
+from ..adaptation._projection import ProjectionLaw
+from ..adaptation._quadratic import QuadraticLaw
+from ..components._actuators import SecondOrderActuator
+from ..components._commands import RampCommand, TabulatedCommand
+from ..components._disturbances import NoWind, SyntheticWind
+from ..components._estimators import ExtendedKalmanFilter
+from ..components._filters import slope_blending_filter
+from ..components._reference import IntegralReference, SecondOrderReference
+from ..components._sensors import PitchSensors
+from ..controllers._gain_scheduled import design_gain_schedule
+from ..controllers._mrac import adaptive_pd, adaptive_pid
+from ..loops._pitch import PitchClosedLoop, PlantDynamics, PlantSensing
+from ..plants._flexible_slv import FlexiblePitchPlant
+from ..plants._rigid_slv import RigidPitchPlant, SimplifiedPitchPlant
+from ..sim._schedule import Schedule
+from ..vehicles._launch_vehicle import LaunchVehicle, load_launch_vehicle, perturb
+from . import _run as C
+
+_f = functools.partial(jnp.asarray, dtype=float)
+
+
+def load_vehicle_cached(path: str) -> LaunchVehicle:
+    """Load (once per process and precision) a vehicle file: a vehicle loaded for a
+    float32 run is not reused inside ``jax.enable_x64`` (``run.precision = "float64"``)."""
+    return _load_vehicle(path, jax.dtypes.canonicalize_dtype(np.float64) == np.float64)
+
+
+@functools.lru_cache(maxsize=16)
+def _load_vehicle(path: str, x64: bool) -> LaunchVehicle:
+    return load_launch_vehicle(path)
+
+
+load_vehicle_cached.cache_clear = _load_vehicle.cache_clear
+
+
+def build_vehicle(cfg: C.RunConfig) -> tuple[LaunchVehicle, LaunchVehicle]:
+    """``(nominal, perturbed)`` vehicles of the config."""
+    nominal = load_vehicle_cached(str(Path(cfg.vehicle.file)))
+    p = cfg.perturbation.model_dump()
+    rigid = {k: p.pop(k) for k in ("thrust", "mass", "inertia", "aero", "axial")}
+    flexible = {k: v for k, v in p.items() if v != 0.0}
+    try:
+        perturbed = perturb(nominal, **rigid, **flexible)
+    except ValueError as err:
+        raise C.ConfigError(f"perturbation: {err}") from None
+    return nominal, perturbed
+
+
+def build_controller(section, nominal: LaunchVehicle, t_final: float):
+    """The autopilot of a controller section, designed on the nominal vehicle."""
+    if isinstance(section, C.GainScheduledSection):
+        times = np.arange(0.0, t_final + section.design_interval_s, section.design_interval_s)
+        if section.reference_time_s is None:
+            omega, zeta, pole = section.omega_rad_s, section.zeta, section.integral_pole_rad_s
+        else:  # the pole schedule at the design times
+            omega, zeta, pole = (
+                np.array([section.pole_values(k, t) for t in times]) for k in C.SCHEDULED_KEYS
+            )
+        pole = pole if section.kind == "gain_scheduled_pid" else None
+        return design_gain_schedule(nominal, times, omega, zeta, pole)
+    q = None if section.q_weight is None else jnp.diag(_f(section.q_weight))
+    knots = None if section.reference_time_s is None else _f(section.reference_time_s)
+    if section.kind == "adaptive_pd":
+        ref = SecondOrderReference(_f(section.omega_rad_s), _f(section.zeta), knots)
+        law = build_law(section, ref)
+        return _checked(adaptive_pd(nominal, ref, law, q, section.design_time_s), section)
+    ref = IntegralReference(
+        _f(section.omega_rad_s),
+        _f(section.zeta),
+        _f(section.integral_pole_rad_s),
+        zero_lag=section.zero_lag_reference,
+        knots=knots,
+    )
+    law = build_law(section, ref)
+    return _checked(adaptive_pid(nominal, ref, law, q, section.design_time_s), section)
+
+
+def _with_saturation_avoidance(controller, cfg, actuator, nominal):
+    section = cfg.controller
+    if not isinstance(section, C.AdaptiveSection) or section.saturation_avoidance is None:
+        return controller
+    mu_c = nominal.coefficients(section.design_time_s).mu_c
+    mod = build_saturation_avoidance(section, actuator, mu_c)
+    return eqx.tree_at(
+        lambda c: c.saturation_avoidance, controller, mod, is_leaf=lambda x: x is None
+    )
+
+
+def build_law(section, reference):
+    """The update law a controller section names (recipes of :mod:`jaxfc.adaptation`)."""
+    base = QuadraticLaw(_f(section.gamma))
+    if section.law == "quadratic":
+        return base
+    if section.law == "barrier":
+        from ..sim._linalg import solve_lyapunov
+
+        # M is fixed (A.4); with a time-varying model it is designed at the design time.
+        a_m, _ = reference.matrices(section.design_time_s)
+        m = solve_lyapunov(a_m, jnp.diag(_f(section.barrier_error_weight)))
+        return BarrierLaw(_f(section.gamma), m, _f(section.barrier_f_max))
+    law = base
+    if section.law in ("projection", "projection_dead_zone"):
+        law = ProjectionLaw(base, _f([section.theta_max]), _f(section.projection_epsilon))
+    if section.law in ("dead_zone", "projection_dead_zone"):
+        law = DeadZone(
+            law, _f(np.radians(section.dead_zone_radius_deg)), _f(section.dead_zone_delta)
+        )
+    return law
+
+
+def build_saturation_avoidance(section, actuator: SecondOrderActuator, mu_c):
+    """The positive mu-modification of an adaptive section (``None`` without one), its
+    actuator model the physical actuator's dynamics inside the safe limits."""
+    sa = section.saturation_avoidance
+    if sa is None:
+        return None
+    w = actuator.natural_frequency if sa.model_frequency_rad_s is None else sa.model_frequency_rad_s
+    model = ProjectedActuatorModel(
+        _f(w)[None],
+        actuator.damping[None],
+        _f([np.radians(sa.position_limit_deg)]),
+        _f([np.radians(sa.rate_limit_deg_s)]),
+        actuator.acceleration_limit[None],
+        _f(sa.epsilon),
+        _f(sa.projection_weight),
+    )
+    return PositiveMuModification(
+        model, _f(sa.mu), QuadraticLaw(_f([sa.gamma_u])), jnp.reshape(mu_c, (1, 1))
+    )
+
+
+def _checked(controller, section):
+    """Projection needs the initial gains inside its inner set (Lemma 3.2)."""
+    if section.law in ("projection", "projection_dead_zone"):
+        norm = float(jnp.linalg.norm(controller.initial_gains))
+        inner = section.theta_max / np.sqrt(1.0 + section.projection_epsilon)
+        if norm > inner:
+            raise C.ConfigError(
+                f"controller.theta_max = {section.theta_max}: the initial (matched) gains have "
+                f"norm {norm:.4g}, outside the projection's inner set |Theta| <= "
+                f"theta_max / sqrt(1 + eps) = {inner:.4g}; raise theta_max above "
+                f"{norm * np.sqrt(1.0 + section.projection_epsilon):.4g}"
+            )
+    return controller
+
+
+def build_command(section):
+    if isinstance(section, C.ZeroCommand):
+        return RampCommand(_f(0.0), _f(0.0), _f(1.0))
+    if isinstance(section, C.RampCommandSection):
+        return RampCommand(
+            _f(section.start_s), _f(np.radians(section.rate_deg_s)), _f(section.duration_s)
+        )
+    return TabulatedCommand(Schedule(_f(section.time_s), _f(np.radians(section.attitude_deg))))
+
+
+def _altitude_to_time(vehicle: LaunchVehicle, altitudes, field: str) -> list[float]:
+    """Times (s) at which the nominal trajectory reaches ``altitudes`` (m)."""
+    t = np.asarray(vehicle.altitude.knots)
+    h = np.asarray(vehicle.altitude.values)
+    out = []
+    for i, a in enumerate(np.atleast_1d(altitudes)):
+        if not h[0] <= a <= h[-1]:
+            raise C.ConfigError(
+                f"wind.{field}[{i}] = {a} m: outside the nominal trajectory's altitudes "
+                f"{h[0]:.0f}..{h[-1]:.0f} m (placement = 'altitude')"
+            )
+        out.append(float(np.interp(a, h, t)))
+    return out
+
+
+def build_wind(section, vehicle: LaunchVehicle):
+    if isinstance(section, C.NoWindSection):
+        return NoWind()
+    starts, ends, gust = section.shear_start_s, section.shear_end_s, section.gust_start_s
+    if section.placement == "altitude":
+        starts = _altitude_to_time(vehicle, starts, "shear_start_s")
+        ends = _altitude_to_time(vehicle, ends, "shear_end_s")
+        (gust,) = _altitude_to_time(vehicle, [gust], "gust_start_s")
+    speed_at_gust = float(vehicle.velocity(gust))
+    shears = [starts, ends, section.shear_delta_m_s]
+    if not section.shear_start_s:
+        shears = [[0.0], [1.0], [0.0]]
+    return SyntheticWind(
+        *(_f(s) for s in shears),
+        _f(gust),
+        _f(section.gust_length_m / speed_at_gust),
+        _f(section.gust_amplitude_m_s),
+    )
+
+
+def build_closed_loop(cfg: C.RunConfig) -> PitchClosedLoop:
+    """The closed loop a config describes (perturbed plant, nominal-designed autopilot)."""
+    nominal, perturbed = build_vehicle(cfg)
+    plant_cls = {
+        "rigid": RigidPitchPlant,
+        "simplified": SimplifiedPitchPlant,
+        "flexible": FlexiblePitchPlant,
+    }[cfg.vehicle.plant]
+    if cfg.vehicle.plant == "flexible" and (nominal.slosh is None or nominal.bending is None):
+        raise C.ConfigError(
+            f"vehicle.plant = 'flexible': the vehicle file {Path(cfg.vehicle.file).name} has no "
+            "[slosh] and [bending] sections; the flexible plant needs both"
+        )
+    a = cfg.actuator
+    actuator = SecondOrderActuator(
+        _f(a.natural_frequency_rad_s),
+        _f(a.damping),
+        _f(np.radians(a.position_limit_deg)),
+        _f(np.radians(a.rate_limit_deg_s)),
+        _f(np.radians(a.acceleration_limit_deg_s2)),
+    )
+    s = cfg.sensors
+    sensors = PitchSensors(
+        _f(np.radians(s.attitude_noise_deg)),
+        _f(np.radians(s.rate_noise_deg_s)),
+        1.0 / s.sample_rate_hz,
+    )
+    estimator, covariance = build_estimator(cfg, plant_cls(nominal), sensors)
+    return PitchClosedLoop(
+        estimator=estimator,
+        estimator_covariance=covariance,
+        plant=plant_cls(perturbed),
+        actuator=actuator,
+        sensors=sensors,
+        controller=_with_saturation_avoidance(
+            build_controller(cfg.controller, nominal, cfg.run.t_final_s), cfg, actuator, nominal
+        ),
+        command=build_command(cfg.command),
+        wind=build_wind(cfg.wind, nominal),
+        max_attitude_error=_f(np.radians(cfg.limits.max_attitude_error_deg)),
+        max_alpha=_f(np.radians(cfg.limits.max_alpha_deg)),
+        sensor_filter=build_filter(cfg, nominal),
+    )
+
+
+def build_filter(cfg: C.RunConfig, nominal: LaunchVehicle):
+    """The sensor filter of the config (``None`` for none), designed on the nominal vehicle
+    at whole seconds over the flight."""
+    f = cfg.filter
+    if f.kind == "none":
+        return None
+    times = np.arange(0.0, np.ceil(cfg.run.t_final_s) + 1.0, 1.0)
+    try:
+        return slope_blending_filter(nominal, times, f.rate_lag_s, f.crossover_rad_s)
+    except ValueError as err:
+        raise C.ConfigError(f"filter.kind = 'slope_blending': {err}") from None
+
+
+def build_estimator(cfg: C.RunConfig, nominal_plant, sensors: PitchSensors):
+    """``(estimator, initial covariance)`` of the config (``(None, None)`` for none)."""
+    e = cfg.estimator
+    if e.kind == "none":
+        return None, None
+    floor = np.radians(e.attitude_noise_floor_deg)
+    r = jnp.diag(
+        jnp.stack([jnp.maximum(sensors.attitude_noise_std, floor), sensors.rate_noise_std]) ** 2
+    )
+    ekf = ExtendedKalmanFilter(
+        dynamics=PlantDynamics(nominal_plant),
+        measurement=PlantSensing(nominal_plant),
+        process_noise=jnp.diag(_f(e.process_noise_si) ** 2),
+        measurement_noise=r,
+    )
+    return ekf, jnp.diag(_f(e.initial_std_si) ** 2)
+
+
+def case_key(seed: int, case: int = 0):
+    """The PRNG key of case ``case`` of a study seeded with ``seed``:
+    ``fold_in(key(seed), case)``, so a case is the same whether run alone or in a batch."""
+    return jax.random.fold_in(jax.random.key(seed), case)

@@ -1,0 +1,633 @@
+"""Run configurations: files -> validated, frozen objects, before anything is traced.
+
+A run config (TOML) describes one closed-loop run: vehicle, plant model, perturbation,
+actuator, sensors, command, wind, controller, horizon, step and seed. It is parsed with
+pydantic (unknown keys and wrong types are rejected with the field's path), then checked
+against the physical rules pydantic cannot see (a Hurwitz reference model, a step small
+enough for the actuator, tables that increase). Every error is a :class:`ConfigError`
+naming the field, the value and the rule.
+
+Units are in the key names (``_deg``, ``_s``, ``_rad_s``, ...); degrees are converted to
+radians once, in :mod:`jaxfc.config`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import tomllib
+from importlib import resources
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from ..sim._linalg import is_hurwitz
+
+
+def _project_configs() -> Path:
+    """The project's ``configs/`` tree: shipped inside the installed package as
+    ``jaxfc/data`` (a wheel; ``setup.py`` maps ``configs/`` to it), or ``configs/`` beside
+    the package source (a source checkout or an editable install). One copy of each file
+    either way."""
+    packaged = Path(str(resources.files("jaxfc") / "data"))
+    if packaged.is_dir():
+        return packaged
+    return Path(__file__).resolve().parents[2] / "configs"
+
+
+# Vehicle files (``vehicles/``), the default study (``studies/default.toml``), the default
+# tuning (``tuning/quick_rigid.toml``) and what they reference.
+PROJECT_CONFIGS = _project_configs()
+
+# Explicit Heun is stable for |lambda dt| < 2; for accuracy on the actuator's poles we
+# require omega_n dt <= this bound.
+MAX_ACTUATOR_OMEGA_DT = 0.2
+
+
+class ConfigError(ValueError):
+    """A configuration is invalid; the message names the field, the value and the rule."""
+
+
+PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+NonNegFloat = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
+
+
+class StrictModel(BaseModel):
+    """The base of every config section: unknown keys are refused, values are frozen."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=False)
+
+
+class RunSection(StrictModel):
+    name: str = "run"
+    t_final_s: PositiveFloat = 100.0
+    dt_s: PositiveFloat = 0.001
+    solver: Literal["euler", "heun", "midpoint", "ralston", "bosh3", "tsit5"] = "heun"
+    seed: Annotated[int, Field(ge=0)] = 0
+    save_history: bool = True
+    # Floating-point precision of the flight (jax.enable_x64 while building and flying):
+    # "float64" for long horizons or for verification.
+    precision: Literal["float32", "float64"] = "float32"
+
+
+class VehicleSection(StrictModel):
+    file: str = "slv_generic"
+    plant: Literal["simplified", "rigid", "flexible"] = "rigid"
+
+
+class PerturbationSection(StrictModel):
+    """Fractional perturbations of physical quantities (0.1 = +10 %)."""
+
+    thrust: Annotated[float, Field(gt=-1, allow_inf_nan=False)] = 0.0
+    mass: Annotated[float, Field(gt=-1, allow_inf_nan=False)] = 0.0
+    inertia: Annotated[float, Field(gt=-1, allow_inf_nan=False)] = 0.0
+    aero: Annotated[float, Field(gt=-1, allow_inf_nan=False)] = 0.0
+    axial: Annotated[float, Field(gt=-1, allow_inf_nan=False)] = 0.0
+    # Flexible vehicles only (the vehicle file's [slosh] / [bending] sections):
+    slosh_frequency: Annotated[float, Field(gt=-1, allow_inf_nan=False)] = 0.0
+    slosh_mass: Annotated[float, Field(ge=-1, allow_inf_nan=False)] = 0.0
+    bending_frequency: Annotated[float, Field(gt=-1, allow_inf_nan=False)] = 0.0
+    # Factor 1 + value on mode shape and slopes (-1 removes the coupling; -2 reverses every
+    # sign, a relabelling); sensor_slope scales only the slopes at the sensors (-2: the
+    # thesis's sign reversal of the sensed bending).
+    mode_shape: FiniteFloat = 0.0
+    sensor_slope: FiniteFloat = 0.0
+
+
+class ActuatorSection(StrictModel):
+    natural_frequency_rad_s: PositiveFloat = 50.0
+    damping: PositiveFloat = 0.7
+    position_limit_deg: PositiveFloat = 8.0
+    rate_limit_deg_s: PositiveFloat = 10.0
+    acceleration_limit_deg_s2: PositiveFloat = 1000.0
+
+
+class SensorSection(StrictModel):
+    sample_rate_hz: PositiveFloat = 100.0
+    rate_noise_deg_s: NonNegFloat = 0.05
+    attitude_noise_deg: NonNegFloat = 0.0
+
+
+class ZeroCommand(StrictModel):
+    kind: Literal["zero"]
+
+
+class RampCommandSection(StrictModel):
+    kind: Literal["ramp"]
+    start_s: NonNegFloat = 0.0
+    rate_deg_s: FiniteFloat = 0.1
+    duration_s: PositiveFloat = 100.0
+
+
+class GuidanceCommandSection(StrictModel):
+    kind: Literal["guidance"]
+    time_s: list[FiniteFloat]
+    attitude_deg: list[FiniteFloat]
+
+
+CommandSection = Annotated[
+    ZeroCommand | RampCommandSection | GuidanceCommandSection, Field(discriminator="kind")
+]
+
+
+class NoWindSection(StrictModel):
+    kind: Literal["none"]
+
+
+class SyntheticWindSection(StrictModel):
+    """Shears and a gust placed in flight time (``*_s`` keys) or, with
+    ``placement = "altitude"``, the same keys read as altitudes in metres on the nominal
+    trajectory (converted to times when the wind is built)."""
+
+    kind: Literal["synthetic"]
+    placement: Literal["time", "altitude"] = "time"
+    shear_start_s: list[NonNegFloat] = []
+    shear_end_s: list[NonNegFloat] = []
+    shear_delta_m_s: list[FiniteFloat] = []
+    gust_start_s: NonNegFloat = 50.0
+    gust_length_m: PositiveFloat = 1000.0
+    gust_amplitude_m_s: FiniteFloat = 0.0
+
+    @model_validator(mode="after")
+    def _shears(self):
+        n = {len(self.shear_start_s), len(self.shear_end_s), len(self.shear_delta_m_s)}
+        if len(n) != 1:
+            raise ValueError(
+                "shear_start_s, shear_end_s and shear_delta_m_s must have the same length, got "
+                f"{len(self.shear_start_s)}, {len(self.shear_end_s)}, {len(self.shear_delta_m_s)}"
+            )
+        for i, (a, b) in enumerate(zip(self.shear_start_s, self.shear_end_s, strict=True)):
+            if not b > a:
+                raise ValueError(f"shear {i}: shear_end_s ({b}) must be after shear_start_s ({a})")
+        return self
+
+
+WindSection = Annotated[NoWindSection | SyntheticWindSection, Field(discriminator="kind")]
+
+
+# A pole-placement number: a constant, or its values at controller.reference_time_s.
+Scheduled = FiniteFloat | list[FiniteFloat]
+SCHEDULED_KEYS = ("omega_rad_s", "zeta", "integral_pole_rad_s")
+
+
+class _PoleSection(StrictModel):
+    """The closed-loop (gain-scheduled) or reference-model (adaptive) poles: a second-order
+    pair ``(omega_rad_s, zeta)`` and, for the PIDs, a real pole ``integral_pole_rad_s``.
+
+    Each is a number (constant over the flight) or a list of values at the flight times
+    ``reference_time_s`` (s, strictly increasing), interpolated linearly and held beyond
+    the ends: the time-varying reference model ``omega_m(t), zeta_m(t)`` of section 3.5.
+    """
+
+    omega_rad_s: Scheduled = 3.5
+    zeta: Scheduled = 0.7
+    integral_pole_rad_s: Scheduled = 0.5
+    reference_time_s: list[FiniteFloat] | None = None
+
+    def pole_values(self, key: str, t: float) -> float:
+        """The value of ``key`` (one of :data:`SCHEDULED_KEYS`) at flight time ``t`` (s)."""
+        v = getattr(self, key)
+        return float(np.interp(t, self.reference_time_s, v)) if isinstance(v, list) else float(v)
+
+
+class GainScheduledSection(_PoleSection):
+    kind: Literal["gain_scheduled_pd", "gain_scheduled_pid"]
+    design_interval_s: PositiveFloat = 1.0
+
+
+class SaturationAvoidanceSection(StrictModel):
+    """Positive mu-modification (eq. 3.59-3.73): the adaptive command is blended with the
+    output of the controller's own actuator model kept inside the *safe* limits by
+    projection, and the reference model told the deficiency of the applied deflection.
+
+    ``position_limit_deg`` and ``rate_limit_deg_s`` are the safe limits (inside the
+    actuator's physical ones); ``mu`` >= 0 weighs the safe command (3.67); ``gamma_u`` is
+    the adaptation rate of the deficiency gain (3.73); ``epsilon`` the projection's
+    annulus (3.63); ``projection_weight`` its normalised weight (position, rate).
+    """
+
+    position_limit_deg: PositiveFloat
+    rate_limit_deg_s: PositiveFloat
+    mu: NonNegFloat = 10.0
+    gamma_u: PositiveFloat = 1.0
+    epsilon: PositiveFloat = 0.5
+    projection_weight: list[PositiveFloat] = [0.01, 1.0]
+    # The model's bandwidth (default: the actuator's). The blend puts the model's lag in
+    # series with the actuator's; a faster model costs less phase margin.
+    model_frequency_rad_s: PositiveFloat | None = None
+
+
+class AdaptiveSection(_PoleSection):
+    kind: Literal["adaptive_pd", "adaptive_pid"]
+    gamma: list[FiniteFloat] = [1.0e4, 1.0e4, 1.0e4]
+    zero_lag_reference: bool = False
+    q_weight: list[FiniteFloat] | None = None
+    # Update law (jaxfc.adaptation): the quadratic law, or robust modifications of it.
+    law: Literal["quadratic", "projection", "dead_zone", "projection_dead_zone", "barrier"] = (
+        "quadratic"
+    )
+    theta_max: PositiveFloat | None = None  # projection: bound on |Theta| (gain units, SI)
+    projection_epsilon: PositiveFloat = 0.1
+    dead_zone_radius_deg: PositiveFloat | None = None  # dead zone e_0 on |e| (deg, deg/s)
+    dead_zone_delta: Annotated[float, Field(gt=0, lt=1)] = 0.5
+    barrier_f_max: PositiveFloat | None = None  # BLF constraint-set size f_max
+    barrier_error_weight: list[PositiveFloat] | None = None  # diag of Q_M: A_m^T M + M A_m = -Q_M
+    design_time_s: NonNegFloat = 0.0
+    saturation_avoidance: SaturationAvoidanceSection | None = None
+
+
+ControllerSection = Annotated[GainScheduledSection | AdaptiveSection, Field(discriminator="kind")]
+
+
+class EstimatorSection(StrictModel):
+    """State estimation between the sensors and the autopilot (thesis section 3.4).
+
+    ``kind = "none"``: the autopilot sees the held measurement. ``"ekf"``: a
+    continuous-discrete EKF on the nominal plant of the run's kind, updated with every
+    sample; the autopilot sees its estimate of attitude and rate. Noise and covariance
+    entries are in SI units of the plant's states, in the plant's state order (rigid:
+    theta, theta_dot, z_dot; flexible: theta, theta_dot, tau, tau_dot, q, q_dot).
+    """
+
+    kind: Literal["none", "ekf"] = "none"
+    process_noise_si: list[NonNegFloat] | None = None  # sqrt of diag(Q), per state
+    initial_std_si: list[PositiveFloat] | None = None  # sqrt of diag(P0), per state
+    attitude_noise_floor_deg: PositiveFloat = 0.01  # keeps R invertible without attitude noise
+
+
+class FilterSection(StrictModel):
+    """A sensor filter between the sensors and the autopilot (:mod:`jaxfc.components`).
+
+    ``kind = "none"``: the autopilot sees the held measurement. ``"slope_blending"``
+    (flexible plant only): attitude and rate blended with the nominal vehicle's sensor
+    mode slopes so that the sensed first bending mode cancels (``rate_lag_s``: the lag
+    ``tau`` of the blended rate; ``crossover_rad_s``: below it the blended attitude is
+    the attitude sensor's, above it the integrated gyro's).
+    """
+
+    kind: Literal["none", "slope_blending"] = "none"
+    rate_lag_s: PositiveFloat = 0.02
+    crossover_rad_s: PositiveFloat = 0.05
+
+
+class LimitsSection(StrictModel):
+    max_attitude_error_deg: PositiveFloat = 30.0
+    max_alpha_deg: PositiveFloat = 30.0
+
+
+class RunConfig(StrictModel):
+    """One closed-loop run. See ``configs/runs/`` for annotated examples."""
+
+    run: RunSection = RunSection()
+    vehicle: VehicleSection = VehicleSection()
+    perturbation: PerturbationSection = PerturbationSection()
+    actuator: ActuatorSection = ActuatorSection()
+    sensors: SensorSection = SensorSection()
+    command: CommandSection = GuidanceCommandSection(
+        kind="guidance", time_s=[0.0, 100.0], attitude_deg=[0.0, 0.0]
+    )
+    wind: WindSection = NoWindSection(kind="none")
+    controller: ControllerSection = AdaptiveSection(kind="adaptive_pid")
+    estimator: EstimatorSection = EstimatorSection()
+    filter: FilterSection = FilterSection()
+    limits: LimitsSection = LimitsSection()
+
+    def to_dict(self) -> dict[str, Any]:
+        return self.model_dump(mode="json", exclude_none=True)
+
+
+_UNION_TAGS = {
+    "zero",
+    "ramp",
+    "guidance",
+    "none",
+    "synthetic",
+    "gain_scheduled_pd",
+    "gain_scheduled_pid",
+    "adaptive_pd",
+    "adaptive_pid",
+}
+
+
+def _format_pydantic(err: ValidationError, source: str) -> str:
+    lines = []
+    for e in err.errors():
+        # Discriminated unions put the tag (e.g. 'adaptive_pd') into the location: drop it.
+        parts = [p for p in e["loc"] if p not in _UNION_TAGS]
+        loc = ".".join(str(p) if not isinstance(p, int) else f"[{p}]" for p in parts)
+        loc = loc.replace(".[", "[")
+        value = e.get("input")
+        if e["type"] == "extra_forbidden":
+            lines.append(f"{source}: unknown key {loc!r}; remove it or check its spelling")
+        elif e["type"] == "missing":
+            lines.append(f"{source}: {loc} is required")
+        else:
+            lines.append(f"{source}: {loc} = {value!r}: {e['msg']}")
+    return "\n".join(lines)
+
+
+def _check_rules(cfg: RunConfig, source: str) -> None:
+    c = cfg.controller
+    _check_poles(c, source)
+    if isinstance(c, AdaptiveSection):
+        size = 3 if c.kind == "adaptive_pid" else 2
+        if c.zero_lag_reference and c.kind != "adaptive_pid":
+            raise ConfigError(
+                f"{source}: controller.zero_lag_reference = true: only adaptive_pid has it"
+            )
+        n_gains = 4 if c.zero_lag_reference else 3
+        if len(c.gamma) != n_gains:
+            raise ConfigError(
+                f"{source}: controller.gamma = {c.gamma}: needs {n_gains} adaptation rates "
+                "(one per adapted gain)"
+            )
+        for i, g in enumerate(c.gamma):
+            if not g > 0:
+                raise ConfigError(
+                    f"{source}: controller.gamma[{i}] = {g}: adaptation rates must be > 0"
+                )
+        needs = {
+            "projection": ("theta_max",),
+            "projection_dead_zone": ("theta_max", "dead_zone_radius_deg"),
+            "dead_zone": ("dead_zone_radius_deg",),
+            "barrier": ("barrier_f_max", "barrier_error_weight"),
+        }.get(c.law, ())
+        for key in needs:
+            if getattr(c, key) is None:
+                raise ConfigError(
+                    f"{source}: controller.law = {c.law!r} needs controller.{key} (not set)"
+                )
+        if c.barrier_error_weight is not None and len(c.barrier_error_weight) != size:
+            raise ConfigError(
+                f"{source}: controller.barrier_error_weight = {c.barrier_error_weight}: needs "
+                f"{size} positive numbers (the diagonal of Q_M)"
+            )
+        if c.q_weight is not None:
+            if len(c.q_weight) != size or any(not q > 0 for q in c.q_weight):
+                raise ConfigError(
+                    f"{source}: controller.q_weight = {c.q_weight}: must be {size} positive "
+                    "numbers (the diagonal of Q)"
+                )
+        if c.saturation_avoidance is not None:
+            _check_saturation_avoidance(c.saturation_avoidance, cfg, source)
+    est = cfg.estimator
+    if est.kind == "ekf":
+        size = {"simplified": 2, "rigid": 3, "flexible": 6}[cfg.vehicle.plant]
+        for key in ("process_noise_si", "initial_std_si"):
+            value = getattr(est, key)
+            if value is None or len(value) != size:
+                raise ConfigError(
+                    f"{source}: estimator.{key} = {value}: the EKF on the {cfg.vehicle.plant} "
+                    f"plant needs {size} entries, one per state"
+                )
+    filt = cfg.filter
+    if filt.kind == "slope_blending":
+        if cfg.vehicle.plant != "flexible":
+            raise ConfigError(
+                f"{source}: filter.kind = 'slope_blending' blends the sensed bending mode "
+                f"away; vehicle.plant = {cfg.vehicle.plant!r} has none (use 'flexible')"
+            )
+        if est.kind != "none":
+            raise ConfigError(
+                f"{source}: filter.kind = 'slope_blending' with estimator.kind = "
+                f"{est.kind!r}: the autopilot sees one of them; set the other to 'none'"
+            )
+        if filt.rate_lag_s < 10.0 * cfg.run.dt_s:
+            raise ConfigError(
+                f"{source}: filter.rate_lag_s = {filt.rate_lag_s}: must be at least 10 "
+                f"integration steps (10 run.dt_s = {10.0 * cfg.run.dt_s:.3g} s) for the "
+                "fixed-step solve to resolve it"
+            )
+    if isinstance(cfg.command, GuidanceCommandSection):
+        _check_increasing(source, "command.time_s", cfg.command.time_s, cfg.command.attitude_deg)
+    run, act, sens = cfg.run, cfg.actuator, cfg.sensors
+    w_dt = act.natural_frequency_rad_s * run.dt_s
+    if w_dt > MAX_ACTUATOR_OMEGA_DT:
+        raise ConfigError(
+            f"{source}: run.dt_s = {run.dt_s}: too large for the actuator bandwidth "
+            f"actuator.natural_frequency_rad_s = {act.natural_frequency_rad_s} "
+            f"(omega dt = {w_dt:.3g}; the rule is omega dt <= {MAX_ACTUATOR_OMEGA_DT}, "
+            f"so dt_s <= {MAX_ACTUATOR_OMEGA_DT / act.natural_frequency_rad_s:.3g})"
+        )
+    period = 1.0 / sens.sample_rate_hz
+    steps = period / run.dt_s
+    if abs(steps - round(steps)) > 1e-6 * steps or round(steps) < 1:
+        raise ConfigError(
+            f"{source}: run.dt_s = {run.dt_s}: must divide the autopilot sample period "
+            f"1/sensors.sample_rate_hz = {period:.6g} s into whole steps (got {steps:.6g})"
+        )
+    frames = run.t_final_s / period
+    if abs(frames - round(frames)) > 1e-6 * frames:
+        raise ConfigError(
+            f"{source}: run.t_final_s = {run.t_final_s}: must be a whole number of "
+            f"autopilot frames of {period:.6g} s"
+        )
+
+
+def _check_increasing(source, name, knots, values):
+    from ..sim._schedule import check_table
+
+    try:
+        check_table(name, knots, values)
+    except ValueError as err:
+        raise ConfigError(f"{source}: {err}") from None
+
+
+def _check_saturation_avoidance(sa: SaturationAvoidanceSection, cfg: RunConfig, source: str):
+    """Safe limits inside the physical ones; an annulus wide enough for the fixed step."""
+    act, key = cfg.actuator, "controller.saturation_avoidance"
+    for name, physical in (
+        ("position_limit_deg", act.position_limit_deg),
+        ("rate_limit_deg_s", act.rate_limit_deg_s),
+    ):
+        value = getattr(sa, name)
+        if value > physical:
+            raise ConfigError(
+                f"{source}: {key}.{name} = {value}: the safe limit must not exceed the "
+                f"actuator's physical limit actuator.{name} = {physical}"
+            )
+    w_model = sa.model_frequency_rad_s
+    if w_model is not None and w_model * cfg.run.dt_s > MAX_ACTUATOR_OMEGA_DT:
+        raise ConfigError(
+            f"{source}: {key}.model_frequency_rad_s = {w_model}: too fast for run.dt_s = "
+            f"{cfg.run.dt_s} (omega dt = {w_model * cfg.run.dt_s:.3g}; the rule is omega dt "
+            f"<= {MAX_ACTUATOR_OMEGA_DT})"
+        )
+    if len(sa.projection_weight) != 2:
+        raise ConfigError(
+            f"{source}: {key}.projection_weight = {sa.projection_weight}: needs 2 positive "
+            "numbers (position, rate)"
+        )
+    # The projected model's field is as stiff as 2 (1 + eps) A / (eps rate_max) across the
+    # annulus (jaxfc.adaptation.ProjectedActuatorModel); explicit steps need it * dt <= 1.
+    stiffness = (
+        2.0
+        * (1.0 + sa.epsilon)
+        * act.acceleration_limit_deg_s2
+        / (sa.epsilon * sa.rate_limit_deg_s)
+    )
+    if stiffness * cfg.run.dt_s > 1.0:
+        eps_min = 1.0 / (
+            sa.rate_limit_deg_s / (2.0 * act.acceleration_limit_deg_s2 * cfg.run.dt_s) - 1.0
+        )
+        hint = f"epsilon >= {eps_min:.3g}" if eps_min > 0 else "a smaller run.dt_s"
+        raise ConfigError(
+            f"{source}: {key}.epsilon = {sa.epsilon}: the projected actuator model is too "
+            f"stiff for run.dt_s = {cfg.run.dt_s} (2 (1 + eps) A / (eps rate_max) dt = "
+            f"{stiffness * cfg.run.dt_s:.3g}; the rule is <= 1): use {hint}"
+        )
+
+
+def _check_poles(c: GainScheduledSection | AdaptiveSection, source: str) -> None:
+    """The pole schedule: lists need ``reference_time_s`` (increasing, same length), and
+    the poles must be stable at every knot (then also in between: interpolated positive
+    numbers stay positive)."""
+    lists = [k for k in SCHEDULED_KEYS if isinstance(getattr(c, k), list)]
+    knots = c.reference_time_s
+    if knots is None:
+        if lists:
+            raise ConfigError(
+                f"{source}: controller.{lists[0]} = {getattr(c, lists[0])}: a list is a "
+                "schedule over flight time and needs controller.reference_time_s (the knots, "
+                "s) of the same length; give a single number for a constant value"
+            )
+    else:
+        if not lists:
+            raise ConfigError(
+                f"{source}: controller.reference_time_s = {knots}: none of "
+                f"{', '.join('controller.' + k for k in SCHEDULED_KEYS)} is a list, so there "
+                "is nothing to schedule; remove reference_time_s or give lists of values"
+            )
+        _check_increasing(source, "controller.reference_time_s", knots, None)
+        for k in lists:
+            if len(getattr(c, k)) != len(knots):
+                raise ConfigError(
+                    f"{source}: controller.{k} = {getattr(c, k)}: has {len(getattr(c, k))} "
+                    f"values but controller.reference_time_s has {len(knots)} knots; they "
+                    "must match"
+                )
+    pid = c.kind in ("adaptive_pid", "gain_scheduled_pid")
+    for i, t in enumerate(knots or [0.0]):
+        w, z, p = (c.pole_values(k, t) for k in SCHEDULED_KEYS)
+        a_m = _reference_matrix(w, z, p, pid)
+        if not is_hurwitz(a_m):
+            at = f" at reference_time_s[{i}] = {t} s" if knots else ""
+            eig = np.linalg.eigvals(a_m)
+            raise ConfigError(
+                f"{source}: controller (omega_rad_s={w}, zeta={z}"
+                + (f", integral_pole_rad_s={p}" if pid else "")
+                + f"){at}: the reference model is not Hurwitz (eigenvalues "
+                f"{np.round(eig, 4)}); every eigenvalue needs a negative real part: use "
+                "omega, zeta (and the integral pole) > 0"
+            )
+
+
+def _reference_matrix(w: float, z: float, p: float, integral: bool) -> np.ndarray:
+    """``A_m`` of the pole pair (and integral pole) at one frozen time."""
+    if not integral:
+        return np.array([[0.0, 1.0], [-(w**2), -2 * z * w]])
+    a1, a2, a3 = -(w**2 + 2 * z * w * p), -(2 * z * w + p), -(w**2) * p
+    return np.array([[0.0, 1.0, 0.0], [a1, a2, a3], [1.0, 0.0, 0.0]])
+
+
+def validate(model: type[BaseModel], data: dict[str, Any], source: str, rules) -> Any:
+    """Parse ``data`` into ``model`` (pydantic), then apply ``rules(cfg, source)``; every
+    failure is a :class:`ConfigError` naming the field, the value and the rule."""
+    try:
+        cfg = model.model_validate(data)
+    except ValidationError as err:
+        raise ConfigError(_format_pydantic(err, source)) from None
+    rules(cfg, source)
+    return cfg
+
+
+def parse_config(data: dict[str, Any], source: str = "config") -> RunConfig:
+    """Validate a config mapping; raise :class:`ConfigError` on any violated rule."""
+    return validate(RunConfig, data, source, _check_rules)
+
+
+def load_config(path: str | Path, overrides: list[str] | None = None) -> RunConfig:
+    """Read, override (``key=value`` strings) and validate a run config file."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"config file not found: {path}")
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"{path}: not valid TOML: {err}") from None
+    data = apply_overrides(data, overrides or [])
+    base = data.get("vehicle", {}).get("file")
+    if base is not None:
+        data.setdefault("vehicle", {})["file"] = str(resolve_vehicle_path(base, path.parent))
+    return parse_config(data, source=path.name)
+
+
+def _parse_value(text: str) -> Any:
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
+    """Apply ``section.key=value`` overrides (values in TOML syntax; bare words are strings).
+
+    ``controller=...`` style whole-section replacement is not supported; set keys one by
+    one. Setting ``controller.kind`` drops the other controller keys of a different kind.
+    """
+    out = json.loads(json.dumps(data))
+    for item in overrides:
+        if "=" not in item:
+            raise ConfigError(f"override {item!r}: expected key=value, e.g. run.seed=3")
+        key, text = item.split("=", 1)
+        parts = key.strip().split(".")
+        if len(parts) < 2 or not all(parts):
+            raise ConfigError(f"override {item!r}: key must be section.field, e.g. run.seed")
+        node = out
+        for p in parts[:-1]:
+            node = node.setdefault(p, {})
+            if not isinstance(node, dict):
+                raise ConfigError(f"override {item!r}: {p!r} is not a section")
+        value = _parse_value(text.strip())
+        if parts[-1] == "kind" and node.get("kind") not in (None, value):
+            node.clear()
+        node[parts[-1]] = value
+    return out
+
+
+def resolve_vehicle_path(name: str, relative_to: Path | None = None) -> Path:
+    """Find a vehicle file: a path (absolute or relative to the config), or a bare name in
+    the project's ``configs/vehicles/`` (:data:`PROJECT_CONFIGS`, shipped with the package)."""
+    candidates = []
+    p = Path(name)
+    if p.is_absolute():
+        candidates.append(p)
+    else:
+        if relative_to is not None:
+            candidates.append(relative_to / p)
+        candidates.append(PROJECT_CONFIGS / "vehicles" / p)
+        if p.suffix == "":
+            candidates.append(PROJECT_CONFIGS / "vehicles" / f"{name}.toml")
+    for c in candidates:
+        if c.is_file():
+            return c.resolve()
+    raise ConfigError(
+        f"vehicle.file = {name!r}: no such vehicle file (looked in "
+        + ", ".join(str(c.parent.name + "/" + c.name) for c in candidates)
+        + ")"
+    )
+
+
+def config_hash(cfg: RunConfig) -> str:
+    """SHA-256 of the resolved config and the vehicle file's contents (hex, 16 chars)."""
+    d = cfg.to_dict()
+    if d["run"]["precision"] == "float32":  # the default hashes as before the option existed
+        del d["run"]["precision"]
+    vehicle_bytes = Path(cfg.vehicle.file).read_bytes() if Path(cfg.vehicle.file).is_file() else b""
+    d["vehicle"] = {**d["vehicle"], "file": Path(cfg.vehicle.file).name}
+    h = hashlib.sha256(json.dumps(d, sort_keys=True).encode())
+    h.update(vehicle_bytes)
+    return h.hexdigest()[:16]

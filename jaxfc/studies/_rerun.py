@@ -1,0 +1,162 @@
+"""Re-fly one case of a Monte Carlo study with full time histories and figures.
+
+The case is rebuilt from the study folder alone (``study.json`` holds the resolved
+study, base run and controllers), flown through the same batched code path as in the
+study, and written as a run folder under ``<study>/reruns/``; its metrics are compared
+with the stored ones.
+
+The metrics come from the study's own chunk program (the case alone, on one device), so
+they equal the stored ones bit for bit (a case is the same alone, in any chunk and on any
+number of devices); the time histories come from a second flight of the case by
+the same code with recording switched on, a different compiled program whose metrics
+agree with the first to float32 rounding (XLA may fuse, and so round, the two programs
+differently).
+
+The stored chunk that holds the case is verified first (:mod:`jaxfc.studies`): if it is
+damaged (truncated, changed, copied in from another study), the rerun is refused with a
+:class:`~jaxfc.studies.StoreError` naming it, rather than compared with numbers that are
+not the study's; ``--resume`` repairs it. Other chunks are not read.
+
+A launch-vehicle case is written as a run folder (:func:`jaxfc.studies.write_run_folder`,
+with its figures); a landing case (:mod:`jaxfc.studies`) as a folder
+``reruns/case<N>-<controller>/`` holding ``run.json`` (study, case, controller, sampled
+parameters), ``metrics.json`` (the loop's declared metrics in report units, with their
+units) and ``history.npz`` (the per-frame histories, SI).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import jax
+import numpy as np
+import pyarrow.compute as pc
+
+from ..config import _run as C
+from ..loops._pitch_metrics import to_report_units
+from ..sim._simulate import SimulationResult
+from . import _study_config as S
+from ._comparisons import with_controller
+from ._loop_kinds import KINDS, PITCH
+from ._montecarlo import ChunkRunner
+from ._runner import atomic_folder, package_versions, write_run_folder
+from ._store import check_store, load_meta, read_chunks
+from ._store import slug as _slug
+
+
+def rerun_case(folder, case: int, controller: str | None = None) -> tuple[Path, dict]:
+    folder = Path(folder)
+    if not (folder / "study.json").is_file():
+        raise C.ConfigError(f"{folder}: not a study folder (no study.json)")
+    meta = load_meta(folder)
+    kind = KINDS[meta.get("loop", "pitch")]
+    study = S.parse_study(meta["study"], "study.json", kind)
+    if not 0 <= case < study.study.cases:
+        raise C.ConfigError(f"--case {case}: the study has cases 0..{study.study.cases - 1}")
+    base = kind.parse_base(meta["base"], "study.json[base]")
+    labels = list(meta["controllers"]) if controller is None else [controller]
+    for lab in labels:
+        if lab not in meta["controllers"]:
+            raise C.ConfigError(f"--controller {lab!r}: the study has {list(meta['controllers'])}")
+    spec = S.build_spec(study, kind.name)
+    s = study.study
+    table = spec.quasi_random_table(s.seed, s.cases) if s.sampling != "random" else None
+    # The stored chunk of the case, verified, for every controller re-flown.
+    check = check_store(folder, meta, {lab: {case // s.chunk_size} for lab in labels})
+    check.raise_if_damaged(f"case {case} is not re-flown against a damaged chunk")
+    stored = read_chunks(check) if any(check.intact.values()) else None
+    diffs, out = {}, None
+    for lab in labels:
+        if kind is not PITCH:
+            one, params, out = _rerun_system(folder, kind, base, meta, lab, spec, case, table)
+            now = to_report_units(one.metrics, kind.metrics)
+            _compare(stored, lab, case, now, diffs)
+            continue
+        cfg = with_controller(
+            base, meta["controllers"][lab], save_history=True, name=f"case{case}-{_slug(lab)}"
+        )
+        runner = ChunkRunner(cfg, spec, 1, s.seed, table, devices=jax.local_devices()[:1])
+        _, hist, values = runner.histories(np.array([case]))
+        exact = ChunkRunner(
+            with_controller(base, meta["controllers"][lab], save_history=False),
+            spec,
+            1,
+            s.seed,
+            table,
+            devices=jax.local_devices()[:1],
+        )
+        one = _one_case(exact.run(np.array([case])), hist)
+        from ._plots import single_run_figures
+
+        params = dict(zip(spec.names, map(float, values[0]), strict=True))
+        out = write_run_folder(
+            folder / "reruns",
+            cfg,
+            one,
+            {"study": s.name, "case": case, "controller": lab, "parameters": params},
+            figures=lambda res, d, t=cfg.run.name: single_run_figures(res, d, title=t),
+        )
+        _compare(stored, lab, case, to_report_units(one.metrics), diffs)
+    return out, diffs
+
+
+def _one_case(flown, hist) -> SimulationResult:
+    """The result of a one-case chunk (``ChunkRunner.run``) with its recorded histories."""
+    metrics, status, fail_time, _ = flown
+    return SimulationResult(
+        {k: v[0] for k, v in metrics.items()},
+        status[0],
+        fail_time[0],
+        {k: (v[0] if v.ndim > 1 else v) for k, v in hist.items()},
+    )
+
+
+def _compare(stored, lab: str, case: int, now: dict, diffs: dict) -> None:
+    """Add ``{"<lab>: <metric>": (stored, re-flown)}`` for the stored row of the case."""
+    if stored is None:
+        return
+    row = stored.filter(
+        pc.and_(pc.equal(stored["controller"], lab), pc.equal(stored["case"], case))
+    )
+    if row.num_rows:
+        for k in now:
+            diffs[f"{lab}: {k}"] = (float(row[k][0].as_py()), float(now[k]))
+
+
+def _rerun_system(folder, kind, base, meta, lab, spec, case, table):
+    """Re-fly ``case`` of controller ``lab`` of a study whose loop is not the pitch loop:
+    its metrics from the study's chunk program (bit for bit the stored ones), its
+    histories from a recording flight; written to ``reruns/case<N>-<lab>/``."""
+    s = meta["study"]["study"]
+    one_device = jax.local_devices()[:1]
+    section = meta["controllers"][lab]
+    runner = ChunkRunner(base, spec, 1, s["seed"], table, one_device, controller=section)
+    flown = runner.run(np.array([case]))
+    _, hist, values = runner.histories(np.array([case]))
+    one = _one_case(flown, hist)
+    params = dict(zip(spec.names, map(float, values[0]), strict=True))
+    report = to_report_units(one.metrics, kind.metrics)
+    final = folder / "reruns" / f"case{case}-{_slug(lab)}"
+    with atomic_folder(final) as tmp:
+        info = {
+            "study": s["name"],
+            "study_hash": meta["hash"],
+            "loop": kind.name,
+            "case": case,
+            "controller": lab,
+            "parameters": params,
+            "status": int(one.status),
+            "fail_time_s": float(one.fail_time),
+            "versions": package_versions(),
+        }
+        (tmp / "run.json").write_text(json.dumps(info, indent=2))
+        (tmp / "metrics.json").write_text(
+            json.dumps(
+                {"metrics": {k: float(v) for k, v in report.items()}, "units": kind.units},
+                indent=2,
+            )
+        )
+        history = {k: np.asarray(v) for k, v in one.history.items()}
+        np.savez_compressed(tmp / "history.npz", **history)
+    return one, params, final

@@ -1,0 +1,294 @@
+"""Monte Carlo study configs: base run, controllers, dispersions, requirements.
+
+A study file (TOML) names a base run config (one file = one run), the controllers to
+compare on the same cases, how many cases, and the dispersion of every dispersed
+quantity. It is validated completely — unknown quantities, negative sigmas, reversed
+bounds, correlation matrices that are not positive definite — before anything is
+traced, with :class:`~jaxfc.config.ConfigError` naming the field, the value and the rule.
+
+The base config's kind is the study's loop kind (:mod:`jaxfc.studies`): a run config
+makes a launch-vehicle study (the controllers from ``controller_set``), a landing config
+(``configs/landing/*.toml``) an HL-20 approach-and-landing study (the update laws named in
+``controllers``). The quantities a study may disperse and the metrics its requirements
+may name are that loop's (:data:`jaxfc.studies.REGISTRIES`, ``type(loop).metrics``).
+
+Example::
+
+    [study]
+    name = "slv_dispersion"
+    base = "../runs/ch2_guidance.toml"
+    controller_set = "../controllers/chapter2.toml"
+    controllers = ["adaptive_pid", "gain_scheduled_pid"]
+    cases = 4096
+    chunk_size = 256
+    seed = 0
+    sampling = "random"          # or "sobol", "lhs"
+
+    [dispersions.thrust]
+    dist = "uniform"
+    low = -0.1
+    high = 0.1
+
+    [[correlations]]
+    names = ["thrust", "mass"]
+    matrix = [[1.0, 0.5], [0.5, 1.0]]
+
+    [requirements.iae]
+    max = 2.0                    # metric <= 2.0 deg s ...
+    probability = 0.9973         # ... for 99.73 % of cases ...
+    confidence = 0.9             # ... with 90 % confidence
+"""
+
+from __future__ import annotations
+
+import json
+import tomllib
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import jax.numpy as jnp
+import numpy as np
+from pydantic import Field, model_validator
+
+from ..config._run import ConfigError, StrictModel, apply_overrides, validate
+from . import _dispersion as D
+from ._loop_kinds import PITCH, LoopKind, kind_of_base, kind_of_config
+
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+
+
+class StudySection(StrictModel):
+    name: str = "study"
+    base: str
+    controller_set: str | None = None
+    controllers: list[str] = []
+    cases: Annotated[int, Field(ge=1)] = 256
+    chunk_size: Annotated[int, Field(ge=1)] = 256
+    seed: Annotated[int, Field(ge=0)] = 0
+    sampling: Literal["random", "sobol", "lhs"] = "random"
+    envelope_cases: Annotated[int, Field(ge=0)] = 32
+    envelope_rate_hz: Annotated[float, Field(gt=0)] = 10.0
+
+
+class UniformSpec(StrictModel):
+    dist: Literal["uniform"]
+    low: Finite
+    high: Finite
+
+
+class NormalSpec(StrictModel):
+    dist: Literal["normal"]
+    mean: Finite = 0.0
+    std: Finite
+
+
+class TruncNormalSpec(StrictModel):
+    dist: Literal["truncnormal"]
+    mean: Finite = 0.0
+    std: Finite
+    low: Finite | None = None
+    high: Finite | None = None
+    sigmas: Finite | None = None  # alternatively truncate at mean +- sigmas * std
+
+
+class ChoiceSpec(StrictModel):
+    dist: Literal["choice"]
+    values: list[Finite]
+    weights: list[Finite] | None = None
+
+
+class FixedSpec(StrictModel):
+    dist: Literal["fixed"]
+    value: Finite
+
+
+DistSpec = Annotated[
+    UniformSpec | NormalSpec | TruncNormalSpec | ChoiceSpec | FixedSpec, Field(discriminator="dist")
+]
+
+
+class CorrelationSpec(StrictModel):
+    names: list[str]
+    matrix: list[list[Finite]]
+
+
+class RequirementSpec(StrictModel):
+    max: Finite | None = None
+    min: Finite | None = None
+    probability: Annotated[float, Field(gt=0, lt=1)] = 0.9973
+    confidence: Annotated[float, Field(gt=0, lt=1)] = 0.9
+
+    @model_validator(mode="after")
+    def _one_bound(self):
+        if (self.max is None) == (self.min is None):
+            raise ValueError("give exactly one of max or min")
+        return self
+
+
+class StudyConfig(StrictModel):
+    study: StudySection
+    dispersions: dict[str, DistSpec] = {}
+    correlations: list[CorrelationSpec] = []
+    requirements: dict[str, RequirementSpec] = {}
+
+    def to_dict(self) -> dict:
+        return self.model_dump(mode="json", exclude_none=True)
+
+
+def support(d: DistSpec) -> tuple[float, float]:
+    """``(low, high)``: the interval a validated distribution's values lie in (infinite
+    for an untruncated normal)."""
+    if isinstance(d, UniformSpec):
+        return d.low, d.high
+    if isinstance(d, NormalSpec):
+        return -np.inf, np.inf
+    if isinstance(d, TruncNormalSpec):
+        if d.sigmas is not None:
+            return d.mean - d.sigmas * d.std, d.mean + d.sigmas * d.std
+        return d.low, d.high
+    if isinstance(d, ChoiceSpec):
+        return min(d.values), max(d.values)
+    return d.value, d.value
+
+
+def _check(cfg: StudyConfig, source: str, kind: LoopKind = PITCH) -> None:
+    quantities = kind.quantities
+    for name, d in cfg.dispersions.items():
+        where = f"{source}: dispersions.{name}"
+        if name not in quantities:
+            raise ConfigError(
+                f"{where}: unknown quantity {name!r} for the {kind.name} loop; known "
+                f"quantities: {', '.join(sorted(quantities))}"
+            )
+        if isinstance(d, (NormalSpec, TruncNormalSpec)) and not d.std > 0:
+            raise ConfigError(f"{where}.std = {d.std}: a standard deviation must be > 0")
+        if isinstance(d, UniformSpec) and not d.high > d.low:
+            raise ConfigError(f"{where}: high ({d.high}) must exceed low ({d.low})")
+        if isinstance(d, TruncNormalSpec):
+            if d.sigmas is None and (d.low is None or d.high is None):
+                raise ConfigError(f"{where}: give low and high, or sigmas, to truncate")
+            if d.sigmas is not None and not d.sigmas > 0:
+                raise ConfigError(f"{where}.sigmas = {d.sigmas}: must be > 0")
+            if d.sigmas is None and not d.high > d.low:
+                raise ConfigError(f"{where}: high ({d.high}) must exceed low ({d.low})")
+        if isinstance(d, ChoiceSpec):
+            if not d.values:
+                raise ConfigError(f"{where}.values: needs at least one value")
+            if d.weights is not None and (
+                len(d.weights) != len(d.values)
+                or any(w < 0 for w in d.weights)
+                or sum(d.weights) <= 0
+            ):
+                raise ConfigError(
+                    f"{where}.weights = {d.weights}: one non-negative weight per value, not all zero"
+                )
+    names = list(cfg.dispersions)
+    seen: set[str] = set()
+    for k, c in enumerate(cfg.correlations):
+        where = f"{source}: correlations[{k}]"
+        for n in c.names:
+            if n not in cfg.dispersions:
+                raise ConfigError(
+                    f"{where}.names: {n!r} is not a dispersed quantity (dispersed: {names})"
+                )
+            if n in seen:
+                raise ConfigError(f"{where}.names: {n!r} is already in another correlated group")
+            seen.add(n)
+        m = np.asarray(c.matrix, dtype=float)
+        if m.shape != (len(c.names), len(c.names)):
+            raise ConfigError(
+                f"{where}.matrix: shape {m.shape}; must be {len(c.names)} x {len(c.names)}"
+            )
+        if not np.allclose(m, m.T) or not np.allclose(np.diag(m), 1.0):
+            raise ConfigError(f"{where}.matrix: must be symmetric with a unit diagonal")
+        eig = np.linalg.eigvalsh(m)
+        if eig.min() <= 1e-9:
+            raise ConfigError(
+                f"{where}.matrix = {c.matrix}: not positive definite (smallest eigenvalue {eig.min():.3g}); "
+                "a correlation matrix must be"
+            )
+    units = kind.units
+    for name in cfg.requirements:
+        if name not in units:
+            raise ConfigError(
+                f"{source}: requirements.{name}: unknown metric of the {kind.name} loop; "
+                f"metrics: {', '.join(units)}"
+            )
+
+
+def parse_study(data: dict, source: str = "study", kind: LoopKind = PITCH) -> StudyConfig:
+    """Validate a study mapping for a loop of ``kind`` (default: the launch vehicle's
+    pitch loop); raise :class:`ConfigError` on any violated rule."""
+    return validate(StudyConfig, data, source, lambda cfg, src: _check(cfg, src, kind))
+
+
+def load_study(
+    path: str | Path, overrides: list[str] | None = None
+) -> tuple[StudyConfig, Any, dict]:
+    """``(study, base config, controllers {label: section})``, all validated.
+
+    The base config is a run config (launch vehicle) or a landing config (HL-20), by its
+    sections (:func:`jaxfc.studies.kind_of_base`). Overrides ``study.*``,
+    ``dispersions.*`` and ``requirements.*`` apply to the study; any other section
+    (``run.*``, ``vehicle.*``, ``scenario.*``, ...) to the base config.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"study file not found: {path}")
+    data = tomllib.loads(path.read_text())
+    own = [
+        o for o in overrides or [] if o.split(".", 1)[0] in ("study", "dispersions", "requirements")
+    ]
+    rest = [o for o in overrides or [] if o not in own]
+    data = apply_overrides(data, own)
+    # The structure first (the base's path), then the rules of the base's loop kind.
+    study = validate(StudyConfig, data, path.name, lambda cfg, src: None)
+    base_path = (path.parent / study.study.base).resolve()
+    kind = kind_of_base(base_path)
+    _check(study, path.name, kind)
+    base = kind.load_base(base_path, rest)
+    controllers = kind.controllers(study, base, path)
+    kind.check_base(study, base, path.name)
+    return study, base, controllers
+
+
+def build_spec(study: StudyConfig, loop_kind: str = "pitch") -> D.DispersionSpec:
+    """The :class:`~jaxfc.studies.DispersionSpec` of a validated study of a loop of
+    kind ``loop_kind`` (a key of :data:`jaxfc.studies.REGISTRIES`)."""
+    names = tuple(study.dispersions)
+    dists = []
+    for d in study.dispersions.values():
+        if isinstance(d, UniformSpec):
+            dists.append(D.Uniform(d.low, d.high))
+        elif isinstance(d, NormalSpec):
+            dists.append(D.Normal(d.mean, d.std))
+        elif isinstance(d, TruncNormalSpec):
+            lo = d.mean - d.sigmas * d.std if d.sigmas is not None else d.low
+            hi = d.mean + d.sigmas * d.std if d.sigmas is not None else d.high
+            dists.append(D.TruncatedNormal(d.mean, d.std, lo, hi))
+        elif isinstance(d, ChoiceSpec):
+            w = d.weights or [1.0] * len(d.values)
+            dists.append(D.Choice(tuple(d.values), tuple(w)))
+        else:
+            dists.append(D.Fixed(d.value))
+    chol = None
+    if study.correlations:
+        full = np.eye(len(names))
+        for c in study.correlations:
+            idx = [names.index(n) for n in c.names]
+            full[np.ix_(idx, idx)] = np.asarray(c.matrix)
+        chol = jnp.asarray(np.linalg.cholesky(full))
+    return D.DispersionSpec(names, tuple(dists), chol, study.study.sampling, loop_kind)
+
+
+def study_hash(study: StudyConfig, base, controllers: dict) -> str:
+    """SHA-256 (hex, 16 chars) of the resolved study, the base config's hash (its resolved
+    config and the vehicle file's contents) and the controllers' sections."""
+    import hashlib
+
+    base_hash = kind_of_config(base).base_hash(base)
+    blob = json.dumps(
+        {"study": study.to_dict(), "base": base_hash, "controllers": controllers},
+        sort_keys=True,
+    )
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]

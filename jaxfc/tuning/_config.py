@@ -1,0 +1,419 @@
+"""Tuning configs: what to tune, against what, on which cases, with which optimiser.
+
+A tuning file (TOML) names a base run config (and optionally a controller from a
+controller set), the tunables with their bounds (config units), the objective terms and
+weights, the robust aggregation, the training and validation dispersions (seed, number
+of cases, and the dispersed quantities inline or from a study file), the optimiser and
+the derivative-free baseline. It is validated completely before anything is compiled;
+every error is a :class:`~jaxfc.config.ConfigError` naming the field, the value and the
+rule. Example (``configs/tuning/`` has annotated ones)::
+
+    [tuning]
+    name = "adaptive_pid_flexible"
+    base = "../runs/flexible_wind_guidance.toml"
+    controller_set = "../controllers/chapter2.toml"
+    controller = "adaptive_pid"
+    dispersions_from = "../studies/default.toml"
+
+    [tunables.omega]            # reference-model bandwidth, rad/s
+    lower = 1.5
+    upper = 8.0
+
+    [objective]
+    aggregation = "cvar"        # "mean", "worst_k" (with k), "cvar" (with alpha)
+    alpha = 0.9
+    [objective.weights]
+    iae = 1.0
+    time_on_rate_limit = 1.0
+
+    [train]
+    seed = 100
+    cases = 32
+
+    [validation]
+    seed = 200
+    cases = 64
+
+    [optimizer]
+    name = "adam"               # any optax optimiser taking a learning rate, or "lbfgs"
+    learning_rate = 0.05
+    steps = 30
+    starts = 1                  # multi-start: starts flown as one batch
+    [optimizer.accept]          # backtracking: refuse a step that raises the exact
+    max_increase = 0.05         # objective by more than 5 %, retry it shorter
+    shrink = 0.5
+    max_tries = 4
+
+    [baseline]
+    method = "cmaes"            # "cmaes", "nelder_mead", "random_search" or "none"
+    population = 8              # cmaes: candidates per generation, flown as one batch
+    sigma = 0.3                 # cmaes: initial step size in the unconstrained parameters
+"""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+from typing import Annotated, Literal
+
+import numpy as np
+import optax
+from pydantic import Field
+
+from ..config._run import (
+    ConfigError,
+    RunConfig,
+    StrictModel,
+    apply_overrides,
+    load_config,
+    validate,
+)
+from ..studies import _study_config as S
+from ..studies._loop_kinds import PITCH
+
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+Count = Annotated[int, Field(ge=1)]
+
+# Sections of a tuning file; overrides of any other section go to the base run config.
+TUNING_SECTIONS = (
+    "tuning",
+    "tunables",
+    "objective",
+    "train",
+    "validation",
+    "optimizer",
+    "baseline",
+    "dispersions",
+    "correlations",
+)
+
+
+class TuningSection(StrictModel):
+    name: str = "tuning"
+    base: str
+    controller_set: str | None = None
+    controller: str | None = None
+    dispersions_from: str | None = None
+    t_final_s: Positive | None = None
+
+
+class BoundsSpec(StrictModel):
+    """Open interval of a tunable, in its config unit (``None``: unbounded)."""
+
+    lower: Positive | None = None
+    upper: Positive | None = None
+
+
+class MarginSpec(StrictModel):
+    times_s: list[Annotated[float, Field(ge=0, allow_inf_nan=False)]]
+    min_upper_gain_margin_db: Positive | None = None
+    min_lower_gain_margin_db: Positive | None = None
+    min_phase_margin_deg: Positive | None = None
+    weight: Positive = 1.0
+
+
+class StabilityGuardSpec(StrictModel):
+    """A barrier on the least-damped frozen-time closed-loop pole over ``times_s``."""
+
+    times_s: list[Annotated[float, Field(ge=0, allow_inf_nan=False)]]
+    min_decay_rate_per_s: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 0.0
+    width_per_s: Positive = 0.5
+    weight: Positive = 1.0
+
+
+class ObjectiveSection(StrictModel):
+    weights: dict[str, Annotated[float, Field(ge=0, allow_inf_nan=False)]] = {"iae": 1.0}
+    aggregation: Literal["mean", "worst_k", "cvar"] = "mean"
+    k: Count = 1
+    alpha: Annotated[float, Field(ge=0, lt=1)] = 0.9
+    divergence_penalty: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 100.0
+    smoothing_band: Annotated[float, Field(gt=0, lt=1)] = 0.05
+    margins: MarginSpec | None = None
+    stability_guard: StabilityGuardSpec | None = None
+
+
+class CasesSection(StrictModel):
+    seed: Annotated[int, Field(ge=0)] = 0
+    cases: Count = 32
+
+
+class AcceptSpec(StrictModel):
+    """Backtracking step acceptance (:class:`~jaxfc.tuning.Acceptance`)."""
+
+    max_increase: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 0.0
+    shrink: Annotated[float, Field(gt=0, lt=1)] = 0.5
+    max_tries: Count = 4
+
+
+class OptimizerSection(StrictModel):
+    name: str = "adam"
+    learning_rate: Positive = 0.05
+    steps: Annotated[int, Field(ge=0)] = 30
+    lr_decay: Annotated[float, Field(gt=0, lt=1)] = 0.5
+    patience: Count | None = None
+    min_improvement: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 0.0
+    accept: AcceptSpec | None = None
+    starts: Count = 1
+    start_spread: Positive = 0.3  # multi-start: scale of N(0, I) around the start, in z
+    seed: Annotated[int, Field(ge=0)] = 0
+    memory_size: Count = 10  # lbfgs
+    max_linesearch_steps: Count = 20  # lbfgs
+    # How the gradient is taken (jaxfc.tuning.TuningProblem): "auto" picks forward mode
+    # for few tunables and reverse mode (each frame rematerialised) for many.
+    gradient: Literal["auto", "reverse", "reverse_block", "reverse_store", "forward"] = "auto"
+    block_frames: Count | None = None  # frames per block of "reverse_block"
+
+
+class BaselineSection(StrictModel):
+    method: Literal["cmaes", "nelder_mead", "random_search", "none"] = "nelder_mead"
+    evaluations: Annotated[int, Field(ge=0)] = 0  # 0: the gradient run's case budget
+    initial_step: Positive = 0.3  # simplex size / search scale in the unconstrained z
+    seed: Annotated[int, Field(ge=0)] = 0
+    population: int | None = None  # cmaes: candidates per generation (None: pycma's)
+    sigma: Positive | None = None  # cmaes: initial step size in z (None: initial_step)
+
+
+class TuneConfig(StrictModel):
+    """One tuning run (module docstring)."""
+
+    tuning: TuningSection
+    tunables: dict[str, BoundsSpec]
+    objective: ObjectiveSection = ObjectiveSection()
+    train: CasesSection = CasesSection(seed=0, cases=32)
+    validation: CasesSection = CasesSection(seed=1, cases=64)
+    optimizer: OptimizerSection = OptimizerSection()
+    baseline: BaselineSection = BaselineSection()
+    dispersions: dict[str, S.DistSpec] = {}
+    correlations: list[S.CorrelationSpec] = []
+
+    def to_dict(self) -> dict:
+        return self.model_dump(mode="json", exclude_none=True)
+
+
+def _check(cfg: TuneConfig, source: str) -> None:
+    from ._objective import TERMS
+    from ._parameters import TUNABLES
+
+    if not cfg.tunables:
+        raise ConfigError(f"{source}: tunables: select at least one of {', '.join(TUNABLES)}")
+    for name, b in cfg.tunables.items():
+        if name not in TUNABLES:
+            raise ConfigError(
+                f"{source}: tunables.{name}: unknown tunable; tunables: {', '.join(TUNABLES)}"
+            )
+        if b.lower is not None and b.upper is not None and not b.upper > b.lower:
+            raise ConfigError(
+                f"{source}: tunables.{name}: upper ({b.upper}) must exceed lower ({b.lower})"
+            )
+    o = cfg.objective
+    for term in o.weights:
+        if term not in TERMS:
+            raise ConfigError(
+                f"{source}: objective.weights.{term}: unknown term; terms: {', '.join(TERMS)}"
+            )
+    if (
+        not any(w > 0 for w in o.weights.values())
+        and o.margins is None
+        and (o.stability_guard is None)
+    ):
+        raise ConfigError(
+            f"{source}: objective.weights = {o.weights}: give at least one positive weight"
+        )
+    if o.aggregation == "worst_k" and o.k > cfg.train.cases:
+        raise ConfigError(
+            f"{source}: objective.k = {o.k}: worst-k needs k <= train.cases = {cfg.train.cases}"
+        )
+    if o.aggregation == "cvar" and (1 - o.alpha) * cfg.train.cases < 1:
+        raise ConfigError(
+            f"{source}: objective.alpha = {o.alpha}: the CVaR tail (1 - alpha) x train.cases = "
+            f"{(1 - o.alpha) * cfg.train.cases:.3g} must hold at least one case"
+        )
+    m = o.margins
+    if m is not None:
+        if not m.times_s:
+            raise ConfigError(f"{source}: objective.margins.times_s: give at least one time")
+        needs = (m.min_upper_gain_margin_db, m.min_lower_gain_margin_db, m.min_phase_margin_deg)
+        if all(n is None for n in needs):
+            raise ConfigError(
+                f"{source}: objective.margins: give at least one of min_upper_gain_margin_db, "
+                "min_lower_gain_margin_db, min_phase_margin_deg"
+            )
+    g = o.stability_guard
+    if g is not None and not g.times_s:
+        raise ConfigError(f"{source}: objective.stability_guard.times_s: give at least one time")
+    _check_optimizer(cfg, source)
+    _check_baseline(cfg, source)
+    name = cfg.optimizer.name
+    factory = getattr(optax, name, None)
+    if factory is None or not callable(factory) or name.startswith("_"):
+        raise ConfigError(
+            f"{source}: optimizer.name = {name!r}: not an optax optimiser (e.g. 'adam', 'sgd', "
+            "'adamw', 'lion', 'rmsprop')"
+        )
+    if cfg.dispersions and cfg.tuning.dispersions_from:
+        raise ConfigError(
+            f"{source}: tuning.dispersions_from and [dispersions] are both given; use one"
+        )
+
+
+def _check_optimizer(cfg: TuneConfig, source: str) -> None:
+    opt = cfg.optimizer
+    if opt.name == "lbfgs":
+        if opt.accept is not None:
+            raise ConfigError(
+                f"{source}: optimizer.accept = {opt.accept.model_dump()}: with optimizer.name = "
+                "'lbfgs' the line search accepts the steps (sufficient decrease and curvature); "
+                "step acceptance is for the first-order optimisers (adam, sgd, ...)"
+            )
+        if opt.starts > 1:
+            raise ConfigError(
+                f"{source}: optimizer.starts = {opt.starts}: multi-start flies its starts in "
+                "lockstep as one batch, which the per-start line searches of 'lbfgs' cannot "
+                "share; use starts = 1 with lbfgs, or a first-order optimiser"
+            )
+
+
+def _check_baseline(cfg: TuneConfig, source: str) -> None:
+    b = cfg.baseline
+    if b.method != "cmaes":
+        for key in ("population", "sigma"):
+            if getattr(b, key) is not None:
+                raise ConfigError(
+                    f"{source}: baseline.{key} = {getattr(b, key)}: only for "
+                    f"baseline.method = 'cmaes' (method is {b.method!r})"
+                )
+        return
+    if b.population is not None and b.population < 2:
+        raise ConfigError(
+            f"{source}: baseline.population = {b.population}: CMA-ES needs at least 2 "
+            "candidates per generation"
+        )
+    if b.population is not None and 0 < b.evaluations < b.population:
+        raise ConfigError(
+            f"{source}: baseline.evaluations = {b.evaluations}: fewer than one generation "
+            f"(baseline.population = {b.population}); give at least {b.population}"
+        )
+
+
+def parse_tuning(data: dict, source: str = "tuning") -> TuneConfig:
+    """Validate a tuning mapping (structure and rules that need no base config)."""
+    return validate(TuneConfig, data, source, _check)
+
+
+def _dispersion_study(cfg: TuneConfig, folder: Path, source: str) -> S.StudyConfig:
+    """The dispersions as a validated study (inline, or those of ``dispersions_from``)."""
+    data = {
+        "dispersions": cfg.to_dict()["dispersions"],
+        "correlations": cfg.to_dict()["correlations"],
+    }
+    where = source
+    if cfg.tuning.dispersions_from:
+        path = folder / cfg.tuning.dispersions_from
+        if not path.is_file():
+            raise ConfigError(
+                f"{source}: tuning.dispersions_from = {cfg.tuning.dispersions_from!r}: no such file"
+            )
+        study = tomllib.loads(path.read_text())
+        data = {k: study.get(k, {} if k == "dispersions" else []) for k in data}
+        where = path.name
+    data["study"] = {"name": cfg.tuning.name, "base": cfg.tuning.base}
+    return S.parse_study(data, where)
+
+
+def _check_tunables(cfg: TuneConfig, base: RunConfig, source: str) -> None:
+    """Each tunable exists in the controller, and its start lies inside its bounds."""
+    from ..config._build import build_closed_loop
+    from ._parameters import TUNABLES
+
+    c = base.controller
+    if c.kind.startswith("gain_scheduled"):
+        raise ConfigError(
+            f"{source}: the controller is {c.kind!r}: tuning reaches the adaptive autopilots' "
+            "numbers (reference model, Gamma, bounds); choose an adaptive controller"
+        )
+    loop = build_closed_loop(base)
+    size = 0
+    for name, b in cfg.tunables.items():
+        t = TUNABLES[name]
+        try:
+            value = np.asarray(t.get(loop))
+        except (ValueError, AttributeError):
+            raise ConfigError(
+                f"{source}: tunables.{name}: the controller ({c.kind}, law {c.law!r}) has no "
+                f"{t.description}; it needs controller.{t.config_key}"
+            ) from None
+        start = value / t.scale
+        size += start.size
+        lo = -np.inf if b.lower is None else b.lower
+        hi = np.inf if b.upper is None else b.upper
+        if not (np.all(start > lo) and np.all(start < hi) and np.all(start > 0)):
+            raise ConfigError(
+                f"{source}: tunables.{name}: the starting value controller.{t.config_key} = "
+                f"{np.round(start, 6).tolist()} must lie strictly inside (lower, upper) = "
+                f"({b.lower}, {b.upper}) and be > 0"
+            )
+    if cfg.baseline.method == "cmaes" and size < 2:
+        raise ConfigError(
+            f"{source}: baseline.method = 'cmaes': CMA-ES needs at least 2 tuned numbers; "
+            f"the tunables {list(cfg.tunables)} have {size}"
+        )
+
+
+def load_tuning(path: str | Path, overrides: list[str] | None = None):
+    """``(tuning config, base run config, dispersion study)``, all validated.
+
+    Overrides of the tuning file's sections (:data:`TUNING_SECTIONS`) apply to it; any
+    other (``run.*``, ``vehicle.*``, ``controller.*``, ...) to the base run config, after
+    the controller is taken from the controller set.
+    """
+    from ..studies._comparisons import load_controllers, with_controller
+
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"tuning file not found: {path}")
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"{path}: not valid TOML: {err}") from None
+    own = [o for o in overrides or [] if o.split(".", 1)[0] in TUNING_SECTIONS]
+    rest = [o for o in overrides or [] if o not in own]
+    cfg = parse_tuning(apply_overrides(data, own), path.name)
+    t = cfg.tuning
+    base_path = path.parent / t.base
+    base = load_config(base_path)
+    if t.controller_set or t.controller:
+        if not (t.controller_set and t.controller):
+            raise ConfigError(
+                f"{path.name}: tuning.controller_set and tuning.controller go together"
+            )
+        table = load_controllers(path.parent / t.controller_set, keyed=True)
+        if t.controller not in table:
+            raise ConfigError(
+                f"{path.name}: tuning.controller = {t.controller!r}: not in {t.controller_set} "
+                f"(has {list(table)})"
+            )
+        base = with_controller(base, table[t.controller][1])
+    run = {"save_history": False}
+    if t.t_final_s is not None:
+        run["t_final_s"] = t.t_final_s
+    d = base.to_dict()
+    d["run"].update(run)
+    d = apply_overrides(d, rest)
+    from ..config._run import parse_config
+
+    base = parse_config(d, source=f"{path.name} (base {base_path.name})")
+    study = _dispersion_study(cfg, path.parent, path.name)
+    PITCH.check_base(study, base, path.name)  # the tuner tunes the pitch loop
+    _check_tunables(cfg, base, path.name)
+    for key in ("margins", "stability_guard"):
+        m = getattr(cfg.objective, key)
+        if m is None:
+            continue
+        for i, tm in enumerate(m.times_s):
+            if tm > base.run.t_final_s:
+                raise ConfigError(
+                    f"{path.name}: objective.{key}.times_s[{i}] = {tm}: after the end of "
+                    f"the flight (run.t_final_s = {base.run.t_final_s})"
+                )
+    return cfg, base, study

@@ -1,0 +1,359 @@
+"""Tuning objectives: metric terms, smooth surrogates, robust aggregation, margin penalties.
+
+A tuning objective is a weighted sum of per-case terms in report units (deg, deg s, s),
+aggregated over a batch of dispersed cases, plus an optional penalty on frozen-time
+stability margins:
+
+.. math::
+
+    J(z) = \\operatorname{agg}_i \\Big(\\sum_k w_k\\, m_{k,i}(z) + p_{div} [s_i \\ne 0]\\Big)
+           + w_M \\sum_{t_j} \\sum_r \\max(0, r_{min} - r(t_j; z))^2 + G(z)
+
+with ``G`` the optional stability guard (:class:`StabilityGuard`, a barrier on the
+least-damped frozen-time closed-loop pole over the flight) and ``agg`` the mean, the
+mean of the worst ``k`` cases, or the conditional value at risk ``CVaR_alpha`` (the
+mean of the worst ``1 - alpha`` fraction). A diverged case
+(status not OK; its metrics are frozen at the failure) adds the constant
+``divergence_penalty``, so stopping early is never cheaper than flying on.
+
+**Smooth surrogates.** The exact time on the position or rate limit integrates an
+indicator (:mod:`jaxfc.loops`), whose gradient is zero almost everywhere. While
+tuning, the gradient objective uses
+
+.. math::
+
+    \\tilde T_L = \\int \\sigma\\Big(\\frac{|\\delta|/L - 1 + b}{b/4}\\Big) dt,\\qquad
+    \\tilde T_R = \\int \\sigma\\Big(\\frac{|\\dot\\delta|/R - 1 + b}{b/4}\\Big) dt
+
+(``sigma`` the logistic function, ``b`` the band, 5 % of the limit by default: a
+deflection on its limit counts 0.98, one 5 % below counts 0.5, one 10 % below 0.02).
+The integrals beyond the limits have useful gradients as they stand: the command beyond
+the position limit ``int max(0, |delta_c| - L) dt`` and the rate a first-order actuator
+of the same bandwidth would demand beyond the rate limit
+``int max(0, omega_a |sat_L(delta_c) - delta| - R) dt``. Every reported objective —
+before and after, train and validation — is re-scored with the exact metrics.
+
+The surrogate integrals are extra states of :class:`SurrogateLoop`, a wrapper around the
+closed loop (an :class:`~jaxfc.sim.AbstractWrappedSystem`; the closed loop itself is
+unchanged).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import ClassVar
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..analysis._margins import loop_margins, loop_matrices
+from ..loops._pitch import PITCH_METRICS, PitchClosedLoop
+from ..loops._pitch_metrics import ANGLE_METRICS, UNITS
+from ..sim._simulate import BatchedSystem, simulate
+from ..sim._system import AbstractWrappedSystem, Metric
+
+SURROGATE_INTEGRALS = (
+    "smooth_time_on_position_limit",
+    "smooth_time_on_rate_limit",
+    "position_limit_excess",
+    "rate_limit_excess",
+)
+_DEGREES = float(180.0 / np.pi)
+# Objective terms and their units; the two exact time-on-limit metrics are replaced by
+# their smooth surrogates in the gradient objective.
+TERMS = {
+    **UNITS,
+    "position_limit_excess": "deg s",
+    "rate_limit_excess": "deg",
+}
+_SMOOTH = {
+    "time_on_position_limit": "smooth_time_on_position_limit",
+    "time_on_rate_limit": "smooth_time_on_rate_limit",
+}
+_ANGLE_TERMS = ANGLE_METRICS | {"position_limit_excess", "rate_limit_excess"}
+
+
+class SurrogateLoop(AbstractWrappedSystem):
+    """A pitch closed loop with the integrals of the module docstring as extra states.
+
+    State: the closed loop's, plus ``"tuning"`` = the integrals of
+    :data:`SURROGATE_INTEGRALS` (s, s, rad s, rad), which the objective reads from the
+    final state. Its metrics are the pitch loop's (:data:`~jaxfc.loops.PITCH_METRICS`,
+    which :data:`TERMS` names); everything but :meth:`init` and :meth:`vector_field`
+    is forwarded to the closed loop (:class:`~jaxfc.sim.AbstractWrappedSystem`).
+
+    Attributes:
+        system: the closed loop (:class:`~jaxfc.loops.PitchClosedLoop`).
+        band: the smoothing band ``b`` as a fraction of the limit.
+    """
+
+    system: PitchClosedLoop
+    band: float = eqx.field(static=True, default=0.05)
+    metrics: ClassVar[tuple[Metric, ...]] = PITCH_METRICS
+
+    def init(self):
+        return {**self.system.init(), "tuning": jnp.zeros(len(SURROGATE_INTEGRALS))}
+
+    def vector_field(self, t, y, meas):
+        lp, act = self.system, self.system.actuator
+        dy = lp.vector_field(t, y, meas)
+        delta = act.deflection(y["actuator"])
+        seen = lp.autopilot_input(y, meas, t)
+        delta_c = lp.controller.command(t, y["controller"], seen, lp.command(t))
+        b = self.band
+        near = lambda x, limit: jax.nn.sigmoid((jnp.abs(x) / limit - 1.0 + b) / (b / 4.0))  # noqa: E731
+        demand = act.natural_frequency * jnp.abs(
+            jnp.clip(delta_c, -act.position_limit, act.position_limit) - delta
+        )
+        dy["tuning"] = jnp.stack(
+            [
+                near(delta, act.position_limit),
+                near(act.rate(y["actuator"]), act.rate_limit),
+                jax.nn.relu(jnp.abs(delta_c) - act.position_limit),
+                jax.nn.relu(demand - act.rate_limit),
+            ]
+        )
+        return dy
+
+
+def case_terms(result, smooth: bool) -> dict:
+    """Per-case terms in report units from a :class:`SurrogateLoop` simulation."""
+    extra = result.final_state["tuning"]
+    m = dict(result.metrics)
+    for i, name in enumerate(SURROGATE_INTEGRALS):
+        m[name] = extra[..., i]
+    if smooth:
+        for exact, surrogate in _SMOOTH.items():
+            m[exact] = m[surrogate]
+    return {k: v * _DEGREES if k in _ANGLE_TERMS else v for k, v in m.items() if k in TERMS}
+
+
+def aggregate(values, kind: str = "mean", k: int = 1, alpha: float = 0.9):
+    """Robust aggregate of per-case values ``(n,)``: ``"mean"``, ``"worst_k"`` (mean of
+    the ``k`` largest) or ``"cvar"`` (mean of the worst ``1 - alpha`` fraction, the
+    boundary case weighted by its fraction: the discrete CVaR of Rockafellar-Uryasev)."""
+    n = values.shape[0]
+    if kind == "mean":
+        return jnp.mean(values)
+    if kind == "worst_k":
+        if not 1 <= k <= n:
+            raise ValueError(f"worst_k: k = {k} must be between 1 and the {n} cases")
+        return jnp.mean(jax.lax.top_k(values, k)[0])
+    if kind == "cvar":
+        if not 0.0 <= alpha < 1.0:
+            raise ValueError(f"cvar: alpha = {alpha} must be in [0, 1)")
+        tail = (1.0 - alpha) * n  # cases in the tail, possibly fractional
+        whole = int(np.floor(tail + 1e-9))
+        frac = tail - whole
+        top = jax.lax.top_k(values, min(n, whole + 1))[0]
+        weights = np.zeros(top.shape[0])
+        weights[:whole] = 1.0
+        if whole < top.shape[0]:
+            weights[whole] = frac
+        return jnp.sum(top * weights) / tail
+    raise ValueError(f"aggregation {kind!r} unknown; use 'mean', 'worst_k' or 'cvar'")
+
+
+@dataclass(frozen=True)
+class MarginRequirement:
+    """Frozen-time margins to hold at ``times`` (s), penalised quadratically below them.
+
+    Attributes:
+        times: flight times (s) of the frozen-time loops.
+        upper_gain_db: least upper (gain-increase) margin (dB), or ``None``.
+        lower_gain_db: least gain-reduction margin, as a positive number of dB, or ``None``.
+        phase_deg: least phase margin (deg), or ``None``.
+        weight: ``w_M``.
+    """
+
+    times: tuple[float, ...]
+    upper_gain_db: float | None = None
+    lower_gain_db: float | None = None
+    phase_deg: float | None = None
+    weight: float = 1.0
+
+
+MARGIN_KEYS = ("upper", "lower", "phase")  # columns of a crossings array
+
+
+def _response(a, b, c, w):
+    """``L(j w) = -C (j w I - A)^-1 B`` at one frequency (JAX, differentiable)."""
+    cdtype = jnp.result_type(a.dtype, 1j)  # complex64 for float32 loops, complex128 for x64
+    eye = jnp.eye(a.shape[0], dtype=cdtype)
+    return -(c @ jnp.linalg.solve(1j * w * eye - a.astype(cdtype), b.astype(cdtype)))
+
+
+def _phase_offset(response):
+    """Angle of ``L`` from the negative real axis (rad), zero at a phase crossover."""
+    return jnp.angle(-response)
+
+
+def _log_mag(response):
+    return jnp.log(jnp.abs(response))
+
+
+def _refined(a, b, c, w_star, condition):
+    """The crossover moved by one Newton step on ``condition(L(jw)) = 0`` from the grid
+    crossover ``w_star``: its value is ``w_star`` (to the grid's accuracy) and its
+    derivative in the loop's numbers is the implicit-function one, so the margin read
+    there has the exact first-order sensitivity."""
+    w_star = jax.lax.stop_gradient(w_star)
+    g = lambda w: condition(_response(a, b, c, w))  # noqa: E731
+    return w_star - g(w_star) / jax.lax.stop_gradient(jax.grad(g)(w_star))
+
+
+def margin_values(a, b, c, crossing):
+    """Differentiable ``[upper GM (dB), lower GM (dB, <= 0), PM (deg)]`` of the loop
+    ``(A, B, C)`` at the grid crossovers ``crossing`` (rad/s, ``nan`` where there is none,
+    in the order of :data:`MARGIN_KEYS`) found by :func:`jaxfc.analysis.loop_margins`:
+    gain margins ``-20 log10 |L|`` at the phase crossovers, the phase margin
+    ``180 deg + angle L`` at the gain crossover. ``nan`` where there is no crossover."""
+    out = []
+    for j, condition in enumerate((_phase_offset, _phase_offset, _log_mag)):
+        present = jnp.isfinite(crossing[j])
+        w_star = jnp.where(present, crossing[j], 1.0)  # a safe point for the absent case
+        response = _response(a, b, c, _refined(a, b, c, w_star, condition))
+        value = (
+            jnp.degrees(_phase_offset(response)) if j == 2 else -20.0 * jnp.log10(jnp.abs(response))
+        )
+        out.append(jnp.where(present, value, jnp.nan))
+    return jnp.stack(out)
+
+
+def crossings(loop, times) -> np.ndarray:
+    """``(len(times), 3)`` grid crossover frequencies (rad/s) of ``loop`` at ``times``, from
+    :func:`~jaxfc.analysis.loop_margins`, in the order of :data:`MARGIN_KEYS`."""
+    rows = []
+    for t in times:
+        m = loop_margins(loop, float(t))
+        lower = m.lower_gain_frequency if m.lower_gain_frequency > 0 else np.nan
+        rows.append([m.upper_gain_frequency, lower, m.crossover_frequency])
+    return np.asarray(rows, dtype=float)
+
+
+def margin_penalty(loop, requirement: MarginRequirement, found):
+    """``(penalty, margins (len(times), 3))`` of a :class:`MarginRequirement` for ``loop``
+    with the grid crossovers ``found`` (:func:`crossings`); traceable."""
+    margins = jnp.stack(
+        [margin_values(*loop_matrices(loop, t), found[i]) for i, t in enumerate(requirement.times)]
+    )
+    total = jnp.zeros(())
+    for j, (need, sign) in enumerate(
+        (
+            (requirement.upper_gain_db, 1.0),
+            (requirement.lower_gain_db, -1.0),
+            (requirement.phase_deg, 1.0),
+        )
+    ):
+        if need is not None:
+            short = jax.nn.relu(need - sign * margins[:, j])
+            total = total + jnp.sum(jnp.where(jnp.isfinite(short), short, 0.0) ** 2)
+    return requirement.weight * total, margins
+
+
+@dataclass(frozen=True)
+class StabilityGuard:
+    """A differentiable barrier on the least-damped frozen-time closed-loop pole.
+
+    With ``sigma(t)`` the largest real part of the poles of the frozen-time loop of
+    :func:`~jaxfc.analysis.loop_matrices` closed (``A + B C``, adapted gains frozen) at
+    flight time ``t``, and ``sigma* = max_t sigma(t)`` the worst over ``times``, the guard
+
+    .. math::
+
+        G = w_G\\, \\operatorname{softplus}\\big((\\sigma^* + d_{min}) / \\Delta\\big)^2
+
+    is added to the objective. It is negligible while the least-damped pole is well inside
+    the required decay rate ``d_min`` (``G ~ w exp(-2 gap / Delta)``), grows smoothly
+    over the last few ``Delta`` before the edge (``G = 0.48 w`` on it) and quadratically
+    beyond, so the gradient sees the stability edge before a step crosses it, where a
+    diverged case's constant penalty has no gradient at all. ``sigma*`` is a maximum over
+    a finite set of times: differentiable except where two times tie.
+
+    Attributes:
+        times: flight times (s) of the frozen-time loops.
+        min_decay_rate: ``d_min`` (1/s): the least-damped pole should lie left of
+            ``-d_min``.
+        width: ``Delta`` (1/s), how far before the edge the barrier acts.
+        weight: ``w_G``.
+    """
+
+    times: tuple[float, ...]
+    min_decay_rate: float = 0.0
+    width: float = 0.5
+    weight: float = 1.0
+
+
+def worst_pole(loop, times) -> jax.Array:
+    """``max_t max Re eig(A + B C)`` (1/s) over the frozen-time loops of ``loop`` at
+    ``times`` (:func:`~jaxfc.analysis.closed_loop_poles`, traceable and differentiable)."""
+    worst = []
+    for t in times:
+        a, b, c = loop_matrices(loop, t)
+        worst.append(jnp.max(jnp.real(jnp.linalg.eigvals(a + b[:, None] * c[None, :]))))
+    return jnp.max(jnp.stack(worst))
+
+
+def stability_penalty(loop, guard: StabilityGuard):
+    """``(G, sigma*)`` of a :class:`StabilityGuard` for ``loop``; traceable."""
+    sigma = worst_pole(loop, guard.times)
+    return guard.weight * jax.nn.softplus((sigma + guard.min_decay_rate) / guard.width) ** 2, sigma
+
+
+@dataclass(frozen=True)
+class Objective:
+    """A weighted, aggregated objective over a batch of cases (module docstring).
+
+    Attributes:
+        weights: term name (:data:`TERMS`) -> weight (per report unit).
+        aggregation: ``"mean"``, ``"worst_k"`` or ``"cvar"``; ``k``, ``alpha`` its numbers.
+        divergence_penalty: added to a diverged case's value.
+        margins: a :class:`MarginRequirement`, or ``None``.
+        band: the surrogates' smoothing band (fraction of the limit).
+        stability: a :class:`StabilityGuard`, or ``None``.
+    """
+
+    weights: dict = field(default_factory=lambda: {"iae": 1.0})
+    aggregation: str = "mean"
+    k: int = 1
+    alpha: float = 0.9
+    divergence_penalty: float = 100.0
+    margins: MarginRequirement | None = None
+    band: float = 0.05
+    stability: StabilityGuard | None = None
+
+    def __post_init__(self):
+        unknown = [t for t in self.weights if t not in TERMS]
+        if unknown:
+            raise ValueError(f"objective term {unknown[0]!r} unknown; terms: {', '.join(TERMS)}")
+
+    def simulate(
+        self, loop, apply, values, keys, t_final, dt, solver="heun", gradient=None, block=None
+    ):
+        """Simulate the batch ``apply(loop, values_i)`` with noise ``keys_i``
+        (``gradient``, ``block``: how the flight is to be differentiated, see
+        :func:`~jaxfc.sim.simulate`)."""
+        n = keys.shape[0]
+        system = BatchedSystem(
+            SurrogateLoop(loop, self.band),
+            values,
+            lambda s, v: SurrogateLoop(apply(s.system, v), s.band),
+            n,
+        )
+        return simulate(system, keys, t_final, dt, solver, gradient=gradient, block=block)
+
+    def parts(self, result, smooth: bool) -> dict:
+        """Per-case terms, per-case values and the aggregate of a batch simulation."""
+        terms = case_terms(result, smooth)
+        diverged = (result.status != 0).astype(float)
+        per_case = sum(w * terms[k] for k, w in self.weights.items())
+        per_case = per_case + self.divergence_penalty * diverged
+        return {
+            "case_terms": terms,
+            "terms": {k: jnp.mean(terms[k]) for k in self.weights},
+            "per_case": per_case,
+            "diverged": jnp.mean(diverged),
+            "value": aggregate(per_case, self.aggregation, self.k, self.alpha),
+        }

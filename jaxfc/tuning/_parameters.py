@@ -1,0 +1,275 @@
+"""What can be tuned: named numbers of a built closed loop and their reparameterisation.
+
+A tunable is an array leaf of the closed loop (a :class:`~jaxfc.loops.PitchClosedLoop`)
+found by a getter, with the run-config key it is written back to. A
+:class:`ParameterSpace` selects some of them; the optimiser works on unconstrained
+numbers ``z`` (one array per name, the leaf's shape), mapped into the allowed interval
+``(lower, upper)`` of each tunable by
+
+* ``x = exp(z)`` without bounds (positivity),
+* ``x = lower + exp(z)`` with only a lower bound,
+* ``x = upper * sigmoid(z)`` with only an upper bound,
+* ``x = exp(log lower + (log upper - log lower) * sigmoid(z))`` with both,
+
+so every tunable stays positive and inside its bounds at every step, and the map is
+smooth. Every other leaf of the loop is frozen: the objective takes the loop as an
+argument and is differentiated in ``z`` only.
+
+A scheduled reference model (``omega_m(t)`` at knots, thesis section 3.5) has one value
+per knot; the tunable is then the whole knot vector. Changing a reference-model number
+re-matches the MRAC's initial gains to the new model with the vehicle coefficients the
+design used (eq. 2.16, A.40), so the tuned controller starts where the design rule
+``jaxfc.config`` applies to the tuned config would start it: tuned config and tuned loop
+are the same closed loop.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..adaptation._barrier import BarrierLaw
+from ..adaptation._base import law_chain
+from ..adaptation._dead_zone import DeadZone
+from ..adaptation._projection import ProjectionLaw
+from ..components._reference import IntegralReference
+from ..controllers._mrac import MRAC, matching_gains
+
+_DEG = float(np.pi / 180.0)
+
+
+def _law_of(law, cls):
+    """The first update law of type ``cls`` in a chain of wrappers (dead zone, projection)."""
+    for inner in law_chain(law):
+        if isinstance(inner, cls):
+            return inner
+    raise ValueError(f"the controller's update law has no {cls.__name__}")
+
+
+def _base_law(law):
+    """The innermost update law of a chain of wrappers (the gradient law they modify)."""
+    *_, inner = law_chain(law)
+    return inner
+
+
+@dataclass(frozen=True)
+class Tunable:
+    """How to find a tunable number in a closed loop and write it back to a config.
+
+    Attributes:
+        get: ``loop -> array leaf`` (SI units).
+        config_key: the key in the run config's ``[controller]`` section.
+        scale: SI value = ``scale`` x config value (e.g. degrees to radians).
+        description: what it is, with its config unit.
+        reference: a reference-model number (re-matches the initial gains when set).
+        listed: the config value is always a list (one per gain); otherwise a number,
+            or a list when the leaf holds several values (a schedule's knots).
+    """
+
+    get: Callable
+    config_key: str
+    scale: float = 1.0
+    description: str = ""
+    reference: bool = False
+    listed: bool = False
+
+
+TUNABLES: dict[str, Tunable] = {
+    "omega": Tunable(
+        lambda lp: lp.controller.reference.omega,
+        "omega_rad_s",
+        description="reference-model bandwidth omega_m (rad/s; per knot if scheduled)",
+        reference=True,
+    ),
+    "zeta": Tunable(
+        lambda lp: lp.controller.reference.zeta,
+        "zeta",
+        description="reference-model damping zeta_m (per knot if scheduled)",
+        reference=True,
+    ),
+    "integral_pole": Tunable(
+        lambda lp: lp.controller.reference.integral_pole,
+        "integral_pole_rad_s",
+        description="integral reference pole (rad/s; per knot if scheduled)",
+        reference=True,
+    ),
+    "gamma": Tunable(
+        lambda lp: _base_law(lp.controller.law).gamma,
+        "gamma",
+        description="adaptation rates Gamma, one per adapted gain (SI)",
+        listed=True,
+    ),
+    "theta_max": Tunable(
+        lambda lp: _law_of(lp.controller.law, ProjectionLaw).theta_max,
+        "theta_max",
+        description="projection bound on |Theta| (gain units, SI)",
+    ),
+    "dead_zone_radius": Tunable(
+        lambda lp: _law_of(lp.controller.law, DeadZone).radius,
+        "dead_zone_radius_deg",
+        scale=_DEG,
+        description="dead-zone width e_0 on |e| (deg)",
+    ),
+    "barrier_f_max": Tunable(
+        lambda lp: _law_of(lp.controller.law, BarrierLaw).f_max,
+        "barrier_f_max",
+        description="barrier-Lyapunov constraint-set size f_max",
+    ),
+}
+
+
+@dataclass(frozen=True)
+class Bounds:
+    """Open interval ``(lower, upper)`` of a tunable in SI units (``None``: unbounded)."""
+
+    lower: float | None = None
+    upper: float | None = None
+
+    def forward(self, x):
+        """Unconstrained ``z`` of a value ``x`` strictly inside the bounds."""
+        lo, hi = self.lower, self.upper
+        if lo is None and hi is None:
+            return jnp.log(x)
+        if hi is None:
+            return jnp.log(x - lo)
+        if lo is None:
+            return jax.scipy.special.logit(x / hi)
+        return jax.scipy.special.logit((jnp.log(x) - np.log(lo)) / (np.log(hi) - np.log(lo)))
+
+    def inverse(self, z):
+        """The value ``x`` of an unconstrained ``z`` (module docstring)."""
+        lo, hi = self.lower, self.upper
+        if lo is None and hi is None:
+            return jnp.exp(z)
+        if hi is None:
+            return lo + jnp.exp(z)
+        if lo is None:
+            return hi * jax.nn.sigmoid(z)
+        return jnp.exp(np.log(lo) + (np.log(hi) - np.log(lo)) * jax.nn.sigmoid(z))
+
+
+class ParameterSpace(eqx.Module):
+    """The selected tunables of one closed loop and their reparameterisation.
+
+    Attributes:
+        names: keys of :data:`TUNABLES` (static).
+        bounds: one :class:`Bounds` per name (SI), static.
+        design_time: the MRAC design time (s) at which initial gains are matched.
+    """
+
+    names: tuple[str, ...] = eqx.field(static=True)
+    bounds: tuple[Bounds, ...] = eqx.field(static=True)
+    design_time: float = eqx.field(static=True, default=0.0)
+
+    def __check_init__(self):
+        unknown = [n for n in self.names if n not in TUNABLES]
+        if unknown:
+            raise ValueError(f"tunable {unknown[0]!r} unknown; tunables: {sorted(TUNABLES)}")
+        if len(self.bounds) != len(self.names):
+            raise ValueError("ParameterSpace: one Bounds per tunable name")
+
+    @classmethod
+    def unbounded(cls, names, design_time: float = 0.0) -> ParameterSpace:
+        return cls(tuple(names), tuple(Bounds() for _ in names), design_time)
+
+    def values(self, loop) -> dict:
+        """The tunables' current SI values in ``loop``."""
+        return {n: TUNABLES[n].get(loop) for n in self.names}
+
+    def initial(self, loop) -> dict:
+        """The unconstrained ``z`` of ``loop``'s current values."""
+        return {
+            n: b.forward(TUNABLES[n].get(loop))
+            for n, b in zip(self.names, self.bounds, strict=True)
+        }
+
+    def size(self, loop) -> int:
+        """The number of scalar tunables (the length of the flattened ``z``) of ``loop``."""
+        return int(sum(jnp.size(v) for v in self.initial(loop).values()))
+
+    def from_values(self, values: dict) -> dict:
+        """Unconstrained ``z`` of SI ``values`` (each strictly inside its bounds)."""
+        return {
+            n: b.forward(jnp.asarray(values[n], dtype=float))
+            for n, b in zip(self.names, self.bounds, strict=True)
+        }
+
+    def to_values(self, z: dict) -> dict:
+        """SI values of unconstrained ``z``."""
+        return {n: b.inverse(z[n]) for n, b in zip(self.names, self.bounds, strict=True)}
+
+    def apply(self, loop, z: dict):
+        """``loop`` with the tunables set from unconstrained ``z`` (gains re-matched)."""
+        values = self.to_values(z)
+        old = loop
+        loop = eqx.tree_at(
+            lambda lp: [TUNABLES[n].get(lp) for n in self.names],
+            loop,
+            [jnp.asarray(values[n], dtype=TUNABLES[n].get(loop).dtype) for n in self.names],
+        )
+        if any(TUNABLES[n].reference for n in self.names):
+            loop = rematch_initial_gains(old, loop, self.design_time)
+        return loop
+
+    def config_values(self, z: dict) -> dict:
+        """``{config_key: value}`` in config units of ``z`` (see :attr:`Tunable.listed`)."""
+        out = {}
+        for name, value in self.to_values(z).items():
+            t = TUNABLES[name]
+            v = np.asarray(value, dtype=float) / t.scale
+            out[t.config_key] = v.tolist() if t.listed or v.size > 1 else float(v.reshape(()))
+        return out
+
+
+def _design_coefficients(controller: MRAC, t: float):
+    """``(mu_alpha, mu_c)`` the matched initial gains were designed with, read back from
+    the gains and the reference model (inverting eq. 2.16 / A.40)."""
+    g = controller.initial_gains[:, 0]
+    ref = controller.reference
+    if isinstance(ref, IntegralReference):
+        a1, a2, _ = ref.coefficients(t)
+        mu_c = a2 / g[1]
+        return a1 - g[0] * mu_c, mu_c
+    w, _ = ref.parameters(t)
+    mu_c = w**2 / g[2]
+    return g[0] * mu_c - w**2, mu_c
+
+
+def rematch_initial_gains(old_loop, new_loop, design_time: float):
+    """``new_loop`` with the MRAC's initial gains matched to its (tuned) reference model
+    on the vehicle coefficients ``old_loop``'s gains were matched on."""
+    if not isinstance(old_loop.controller, MRAC):
+        raise ValueError("reference-model tunables need an adaptive (MRAC) controller")
+    mu_a, mu_c = _design_coefficients(old_loop.controller, design_time)
+    gains = matching_gains(mu_a, mu_c, new_loop.controller.reference, design_time)
+    return eqx.tree_at(lambda lp: lp.controller.initial_gains, new_loop, gains)
+
+
+def projection_load(loop):
+    """``max_j |Theta_0,j| sqrt(1 + eps) / theta_max_j`` of an MRAC whose update law
+    projects onto an ellipsoid: the initial (matched) gains' share of the projection's
+    inner set, which must stay below 1 (Lemma 3.2; ``jaxfc.config`` refuses a config
+    beyond it). Re-matching the gains to a tuned reference model, or tuning the bound,
+    can push it over. ``None`` if the loop's controller has no such projection."""
+    if not isinstance(loop.controller, MRAC):
+        return None
+    law = next((w for w in law_chain(loop.controller.law) if isinstance(w, ProjectionLaw)), None)
+    if law is None:
+        return None
+    columns = jnp.linalg.norm(loop.controller.initial_gains, axis=0)
+    return jnp.max(columns * jnp.sqrt(1.0 + law.epsilon) / law.theta_max)
+
+
+def get_parameters(loop, names) -> dict:
+    """The unconstrained (log) values ``z`` of the named tunables of ``loop``."""
+    return ParameterSpace.unbounded(names).initial(loop)
+
+
+def set_parameters(loop, z: dict):
+    """``loop`` with the named tunables set from unconstrained (log) values ``z``."""
+    return ParameterSpace.unbounded(tuple(z)).apply(loop, z)
