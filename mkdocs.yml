@@ -57,6 +57,7 @@ plugins:
 nav:
   - Home: index.md
   - Getting started: usage.md
+  - Building loops in Python: builder.md
   - The thesis reproduced:
       - "Chapter 2: launch vehicle": chapter2.md
       - "Chapter 3: flexible vehicle": chapter3.md
