@@ -41,6 +41,7 @@ def test_site_builds_strict_with_every_page(site):
     for page in (
         "index.html",
         "usage/index.html",
+        "builder/index.html",
         "chapter2/index.html",
         "chapter3/index.html",
         "chapter4/index.html",
