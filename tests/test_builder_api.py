@@ -89,6 +89,8 @@ def test_the_page_flies_its_loops(page):
     # The ramp command (0.75 deg by 2 s) is tracked to a fraction of a degree.
     assert 0 < float(result.metrics["iae"]) < 1e-2
     assert 0 < float(result.metrics["peak_attitude_error"]) < np.radians(0.5)
+    # The projection's inner set holds the matched initial gains (the page says so).
+    assert np.linalg.norm(page["mrac"].initial_gains) < 30.0 / np.sqrt(1.1)
 
 
 def test_the_assembled_loop_is_the_config_built_loop(page):
@@ -102,8 +104,9 @@ def test_the_assembled_loop_is_the_config_built_loop(page):
 
 
 def test_the_plant_and_autopilot_variants_are_their_configs(page):
-    assert_same_loop(build_closed_loop(config(page, ["vehicle.plant=flexible"])),
-                     page["flexible_loop"])
+    assert_same_loop(
+        build_closed_loop(config(page, ["vehicle.plant=flexible"])), page["flexible_loop"]
+    )
     # The gain-scheduled PD of the page: designed at whole seconds over 100 s.
     text = (page["folder"] / "pitch_loop.toml").read_text(encoding="utf-8")
     text = text.split("[controller]")[0].replace("t_final_s = 2.0", "t_final_s = 100.0")
