@@ -4,8 +4,7 @@ flies the same metrics to the bit; a batch flies each case as it flies alone; th
 through the flight is a central difference of the flown IAE.
 
 The page's own objects are checked (one run of the page, module scope), so each test
-reuses the programs the page compiled: its single flight, its two batches and its
-gradient."""
+reuses the programs the page compiled: its single flight, its batch and its gradient."""
 
 import os
 import re
@@ -66,7 +65,9 @@ def config(page, overrides=()):
 
 def assert_same_loop(built, assembled):
     """Same structure (static fields included) and every leaf the same type, dtype, shape
-    and bits."""
+    and bits. (Not the weak type: a vehicle file's perturbation factors are weakly typed
+    and ``perturb``'s are not, so a config, which perturbs all five rigid factors, differs
+    there from a loop that perturbs two; the flight, traced anew, is the same.)"""
     leaves_b, tree_b = jax.tree_util.tree_flatten(built)
     leaves_a, tree_a = jax.tree_util.tree_flatten(assembled)
     assert tree_b == tree_a
@@ -132,17 +133,17 @@ def test_set_parameters_is_the_config_with_that_number(page):
         np.testing.assert_allclose(np.asarray(t), np.asarray(b), rtol=1e-6)
 
 
-def test_both_batches_fly_each_case_as_it_flies_alone(page):
+def test_the_batch_flies_each_case_as_it_flies_alone(page):
     fly, loop, keys = page["fly"], page["loop"], page["keys"]
     fractions = np.asarray(page["fractions"])
     alone = [fly(page["with_thrust"](loop, d), keys[i]) for i, d in enumerate(fractions)]
-    for batch in (page["flown"], page["batched"]):
-        assert np.array_equal(np.asarray(batch.status), [int(r.status) for r in alone])
-        for name in alone[0].metrics:
-            one_by_one = np.array([float(r.metrics[name]) for r in alone])
-            np.testing.assert_allclose(
-                np.asarray(batch.metrics[name]), one_by_one, rtol=2e-6, atol=1e-9, err_msg=name
-            )
+    batch = page["batched"]
+    assert np.array_equal(np.asarray(batch.status), [int(r.status) for r in alone])
+    for name in alone[0].metrics:
+        one_by_one = np.array([float(r.metrics[name]) for r in alone])
+        np.testing.assert_allclose(
+            np.asarray(batch.metrics[name]), one_by_one, rtol=2e-6, atol=1e-9, err_msg=name
+        )
     # The cases differ, so a batch that mixed them up would fail above.
     iae = [float(r.metrics["iae"]) for r in alone]
     assert len(set(iae)) == len(iae)
