@@ -146,3 +146,41 @@ def test_flexible_dispersions_need_the_flexible_plant(tmp_path):
     with pytest.raises(ConfigError, match="needs the flexible plant"):
         load_study(study)
     load_study(study, ["vehicle.plant=flexible"])
+
+
+# One loader for every kind of config file (jaxfc.config.load_file): the same errors.
+def _loaders():
+    from jaxfc.config import load_landing_config
+    from jaxfc.studies import load_study
+    from jaxfc.tuning import load_tuning
+
+    return {
+        "run": load_config,
+        "landing": load_landing_config,
+        "study": load_study,
+        "tuning": load_tuning,
+    }
+
+
+@pytest.mark.parametrize("kind", ["run", "landing", "study", "tuning"])
+def test_every_loader_names_a_toml_syntax_error_and_a_missing_file(tmp_path, kind):
+    load = _loaders()[kind]
+    bad = _write(tmp_path, '[run]\nname = "t\n', name=f"{kind}.toml")
+    with pytest.raises(ConfigError, match=rf"{kind}\.toml: not valid TOML: .*line 2"):
+        load(bad)
+    with pytest.raises(ConfigError, match=r"file not found: .*absent\.toml"):
+        load(tmp_path / "absent.toml")
+
+
+def test_a_config_the_rules_accept_is_one_the_simulator_flies(tmp_path):
+    """The frame rule is the simulator's (jaxfc.sim.frame_counts), one tolerance for both:
+    a horizon a millionth of a frame off whole frames is refused by both."""
+    from jaxfc.sim import frame_counts
+
+    off = 2.0 + 1e-8
+    with pytest.raises(ValueError):
+        frame_counts(off, 0.001, 0.01)
+    with pytest.raises(ConfigError, match=r"run.t_final_s = 2.00000001.*whole number of"):
+        load_config(_write(tmp_path, BASE.replace("t_final_s = 2.0", f"t_final_s = {off}")))
+    assert frame_counts(2.0, 0.001, 0.01) == (200, 10)
+    load_config(_write(tmp_path, BASE))

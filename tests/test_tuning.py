@@ -23,9 +23,9 @@ from jaxfc.tuning import (
     finite_difference,
     margin_values,
     nelder_mead,
+    optimise,
     random_search,
 )
-from jaxfc.tuning import optimise
 
 ROOT = __import__("pathlib").Path(__file__).resolve().parent.parent
 RUNS = ROOT / "configs" / "runs"

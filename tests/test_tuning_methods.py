@@ -7,8 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxfc.tuning import Acceptance, cmaes, lbfgs, optimise_starts
-from jaxfc.tuning import optimise
+from jaxfc.tuning import Acceptance, cmaes, lbfgs, optimise, optimise_starts
 
 
 def _toy(f):

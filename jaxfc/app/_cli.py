@@ -84,7 +84,7 @@ def _use_cpu_cores(requested: int | None) -> None:
 
 
 def _cmd_mc(args) -> int:
-    from ..config._run import PROJECT_CONFIGS
+    from ..config import PROJECT_CONFIGS
     from ..studies._montecarlo import run_study
     from ..studies._report import write_report
 
@@ -114,7 +114,7 @@ def _cmd_report(args) -> int:
 
 
 def _cmd_tune(args) -> int:
-    from ..config._run import PROJECT_CONFIGS
+    from ..config import PROJECT_CONFIGS
     from ..tuning._run import run_tuning
 
     path = Path(args.config) if args.config else PROJECT_CONFIGS.joinpath(*DEFAULT_TUNING)

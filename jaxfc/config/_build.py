@@ -13,10 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..adaptation._barrier import BarrierLaw
-from ..adaptation._dead_zone import DeadZone
 from ..adaptation._mu_modification import PositiveMuModification, ProjectedActuatorModel
-from ..adaptation._projection import ProjectionLaw
 from ..adaptation._quadratic import QuadraticLaw
 from ..components._actuators import SecondOrderActuator
 from ..components._commands import RampCommand, TabulatedCommand
@@ -33,6 +30,7 @@ from ..plants._rigid_slv import RigidPitchPlant, SimplifiedPitchPlant
 from ..sim._schedule import Schedule
 from ..vehicles._launch_vehicle import LaunchVehicle, load_launch_vehicle, perturb
 from . import _run as C
+from ._laws import UPDATE_LAWS
 
 _f = functools.partial(jnp.asarray, dtype=float)
 
@@ -105,25 +103,8 @@ def _with_saturation_avoidance(controller, cfg, actuator, nominal):
 
 
 def build_law(section, reference):
-    """The update law a controller section names (recipes of :mod:`jaxfc.adaptation`)."""
-    base = QuadraticLaw(_f(section.gamma))
-    if section.law == "quadratic":
-        return base
-    if section.law == "barrier":
-        from ..sim._linalg import solve_lyapunov
-
-        # M is fixed (A.4); with a time-varying model it is designed at the design time.
-        a_m, _ = reference.matrices(section.design_time_s)
-        m = solve_lyapunov(a_m, jnp.diag(_f(section.barrier_error_weight)))
-        return BarrierLaw(_f(section.gamma), m, _f(section.barrier_f_max))
-    law = base
-    if section.law in ("projection", "projection_dead_zone"):
-        law = ProjectionLaw(base, _f([section.theta_max]), _f(section.projection_epsilon))
-    if section.law in ("dead_zone", "projection_dead_zone"):
-        law = DeadZone(
-            law, _f(np.radians(section.dead_zone_radius_deg)), _f(section.dead_zone_delta)
-        )
-    return law
+    """The update law a controller section names (:data:`jaxfc.config.UPDATE_LAWS`)."""
+    return UPDATE_LAWS[section.law].build(section, reference)
 
 
 def build_saturation_avoidance(section, actuator: SecondOrderActuator, mu_c):
@@ -149,7 +130,7 @@ def build_saturation_avoidance(section, actuator: SecondOrderActuator, mu_c):
 
 def _checked(controller, section):
     """Projection needs the initial gains inside its inner set (Lemma 3.2)."""
-    if section.law in ("projection", "projection_dead_zone"):
+    if UPDATE_LAWS[section.law].projected:
         norm = float(jnp.linalg.norm(controller.initial_gains))
         inner = section.theta_max / np.sqrt(1.0 + section.projection_epsilon)
         if norm > inner:

@@ -4,7 +4,6 @@ builds: sections, rules, loader, and :func:`build_landing`."""
 from __future__ import annotations
 
 import functools
-import tomllib
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -24,7 +23,6 @@ from ..loops._landing import ACTUATED_INDICES, GustTrain, LandingLoop
 from ..plants._rlv import RLVPlant
 from ..sim._linalg import solve_lyapunov
 from ..sim._schedule import Schedule
-from ..sim._simulate import frame_counts
 from ..vehicles._hl20 import (
     PERTURBATION_COEFFICIENTS,
     PERTURBATION_EFFECTORS,
@@ -34,14 +32,16 @@ from ..vehicles._hl20 import (
     perturbation_target,
     perturbed_vehicle,
 )
-from ._run import (
-    MAX_ACTUATOR_OMEGA_DT,
+from ._base import (
     ConfigError,
     FiniteFloat,
     NonNegFloat,
     PositiveFloat,
     StrictModel,
-    apply_overrides,
+    check_actuator_step,
+    check_frames,
+    check_increasing,
+    load_file,
     resolve_vehicle_path,
     validate,
 )
@@ -113,6 +113,9 @@ class ReferenceSection(StrictModel):
 
 
 class _LawCommon(StrictModel):
+    """An update law of the landing autopilot: its rates, and :meth:`law`, which builds it
+    for one channel of the design (:meth:`RLVAdaptiveAutopilot.design`)."""
+
     gamma_longitudinal: list[PositiveFloat]
     gamma_lateral: list[PositiveFloat]
 
@@ -126,21 +129,57 @@ class _LawCommon(StrictModel):
                 )
         return self
 
+    def rates(self, channel: str, p: int) -> jnp.ndarray:
+        """``Gamma`` of a channel (``"longitudinal"`` or ``"lateral"``), ``p`` entries."""
+        return _rates(getattr(self, f"gamma_{channel}"), p)
+
+    def law(self, channel: str, design: dict) -> AbstractUpdateLaw:
+        raise NotImplementedError
+
 
 class QuadraticSection(_LawCommon):
-    pass
+    def law(self, channel: str, design: dict) -> AbstractUpdateLaw:
+        return QuadraticLaw(self.rates(channel, design["theta"].shape[0]))
 
 
 class ProjectionSection(_LawCommon):
+    """The rectangular projection (4.40): each gain within ``bound_fraction |Theta_0| +
+    bound_floor`` of its design value."""
+
     bound_fraction: PositiveFloat = 1.0
     bound_floor: PositiveFloat = 0.2
     delta_fraction: Annotated[float, Field(gt=0, lt=0.5, allow_inf_nan=False)] = 0.1
+
+    def law(self, channel: str, design: dict) -> AbstractUpdateLaw:
+        theta0 = design["theta"]
+        half = self.bound_fraction * np.abs(theta0) + self.bound_floor
+        try:
+            law = RectangularProjectionLaw(
+                QuadraticLaw(self.rates(channel, theta0.shape[0])),
+                theta0 - half,
+                theta0 + half,
+                self.delta_fraction * half,
+            )
+            law.check_inside(theta0, "initial gains")
+        except ValueError as err:
+            raise ConfigError(
+                f"controllers.projection (bound_fraction = {self.bound_fraction}, "
+                f"bound_floor = {self.bound_floor}), {channel} channel: {err}"
+            ) from None
+        return law
 
 
 class BarrierSection(_LawCommon):
     f_max: PositiveFloat
     error_weight_longitudinal: list[NonNegFloat]
     error_weight_lateral: list[NonNegFloat]
+
+    def law(self, channel: str, design: dict) -> AbstractUpdateLaw:
+        weights = getattr(self, f"error_weight_{channel}")
+        m_weight = solve_lyapunov(jnp.asarray(design["a_m"]), jnp.diag(jnp.asarray(weights)))
+        return BarrierLaw(
+            self.rates(channel, design["theta"].shape[0]), m_weight, jnp.asarray(self.f_max)
+        )
 
 
 class ControllersSection(StrictModel):
@@ -185,20 +224,23 @@ class LandingConfig(StrictModel):
 
 def _check_rules(cfg: LandingConfig, source: str) -> None:
     s = cfg.scenario
-    try:
-        frame_counts(s.t_final_s, s.dt_s, s.sample_period_s)
-    except ValueError as err:
-        raise ConfigError(f"{source}: scenario: {err}") from None
-    omega_dt = cfg.actuator.natural_frequency_rad_s * s.dt_s
-    if omega_dt > MAX_ACTUATOR_OMEGA_DT:
-        raise ConfigError(
-            f"{source}: scenario.dt_s = {s.dt_s}: too large for the actuator bandwidth "
-            f"actuator.natural_frequency_rad_s = {cfg.actuator.natural_frequency_rad_s} "
-            f"(omega dt = {omega_dt:.3g}; the rule is omega dt <= {MAX_ACTUATOR_OMEGA_DT})"
-        )
+    check_frames(
+        source,
+        s.t_final_s,
+        s.dt_s,
+        s.sample_period_s,
+        ("scenario.t_final_s", "scenario.dt_s", "scenario.sample_period_s"),
+    )
+    check_actuator_step(
+        source,
+        cfg.actuator.natural_frequency_rad_s,
+        s.dt_s,
+        "actuator.natural_frequency_rad_s",
+        "scenario.dt_s",
+    )
     for name in ("alpha", "bank"):
         table = getattr(cfg.commands, name)
-        _check_table(source, f"commands.{name}", table.time_s, table.value_deg)
+        check_increasing(source, f"commands.{name}", table.time_s, table.value_deg)
     g = cfg.gusts
     for name in ("alpha_deg", "beta_deg"):
         if len(getattr(g, name)) != len(g.onset_s):
@@ -241,15 +283,6 @@ def _check_rules(cfg: LandingConfig, source: str) -> None:
         )
 
 
-def _check_table(source, name, knots, values):
-    from ..sim._schedule import check_table
-
-    try:
-        check_table(name, knots, values)
-    except ValueError as err:
-        raise ConfigError(f"{source}: {err}") from None
-
-
 def parse_landing_config(data: dict[str, Any], source: str = "landing config") -> LandingConfig:
     """Validate a landing-study mapping; :class:`~jaxfc.config.ConfigError` on any rule."""
     return validate(LandingConfig, data, source, _check_rules)
@@ -257,14 +290,7 @@ def parse_landing_config(data: dict[str, Any], source: str = "landing config") -
 
 def load_landing_config(path: str | Path, overrides: list[str] | None = None) -> LandingConfig:
     """Read, override (``section.key=value``) and validate a landing-study TOML file."""
-    path = Path(path)
-    if not path.is_file():
-        raise ConfigError(f"landing config file not found: {path}")
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as err:
-        raise ConfigError(f"{path.name}: not valid TOML: {err}") from None
-    data = apply_overrides(data, overrides or [])
+    path, data = load_file(path, overrides, "landing config")
     cfg = parse_landing_config(data, source=path.name)
     vehicle = str(resolve_vehicle_path(cfg.scenario.vehicle, path.parent))
     return cfg.model_copy(update={"scenario": cfg.scenario.model_copy(update={"vehicle": vehicle})})
@@ -280,36 +306,9 @@ def _rates(values: list[float], n: int) -> jnp.ndarray:
 
 
 def _law_factory(cfg: LandingConfig, controller: str):
-    """``(channel, design) -> update law`` for :meth:`RLVAdaptiveAutopilot.design`."""
-    section = getattr(cfg.controllers, controller)
-
-    def make(channel: str, design: dict) -> AbstractUpdateLaw:
-        p = design["theta"].shape[0]
-        gamma = _rates(getattr(section, f"gamma_{channel}"), p)
-        if controller == "quadratic":
-            return QuadraticLaw(gamma)
-        if controller == "projection":
-            theta0 = design["theta"]
-            half = section.bound_fraction * np.abs(theta0) + section.bound_floor
-            try:
-                law = RectangularProjectionLaw(
-                    QuadraticLaw(gamma),
-                    theta0 - half,
-                    theta0 + half,
-                    section.delta_fraction * half,
-                )
-                law.check_inside(theta0, "initial gains")
-            except ValueError as err:
-                raise ConfigError(
-                    f"controllers.projection (bound_fraction = {section.bound_fraction}, "
-                    f"bound_floor = {section.bound_floor}), {channel} channel: {err}"
-                ) from None
-            return law
-        weights = getattr(section, f"error_weight_{channel}")
-        m_weight = solve_lyapunov(jnp.asarray(design["a_m"]), jnp.diag(jnp.asarray(weights)))
-        return BarrierLaw(gamma, m_weight, jnp.asarray(section.f_max))
-
-    return make
+    """``(channel, design) -> update law`` for :meth:`RLVAdaptiveAutopilot.design`: the
+    controller's section builds it."""
+    return getattr(cfg.controllers, controller).law
 
 
 def build_landing(

@@ -15,50 +15,27 @@ from __future__ import annotations
 
 import hashlib
 import json
-import tomllib
-from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import Field, model_validator
 
 from ..sim._linalg import is_hurwitz
-
-
-def _project_configs() -> Path:
-    """The project's ``configs/`` tree: shipped inside the installed package as
-    ``jaxfc/data`` (a wheel; ``setup.py`` maps ``configs/`` to it), or ``configs/`` beside
-    the package source (a source checkout or an editable install). One copy of each file
-    either way."""
-    packaged = Path(str(resources.files("jaxfc") / "data"))
-    if packaged.is_dir():
-        return packaged
-    return Path(__file__).resolve().parents[2] / "configs"
-
-
-# Vehicle files (``vehicles/``), the default study (``studies/default.toml``), the default
-# tuning (``tuning/quick_rigid.toml``) and what they reference.
-PROJECT_CONFIGS = _project_configs()
-
-# Explicit Heun is stable for |lambda dt| < 2; for accuracy on the actuator's poles we
-# require omega_n dt <= this bound.
-MAX_ACTUATOR_OMEGA_DT = 0.2
-
-
-class ConfigError(ValueError):
-    """A configuration is invalid; the message names the field, the value and the rule."""
-
-
-PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
-NonNegFloat = Annotated[float, Field(ge=0, allow_inf_nan=False)]
-FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
-
-
-class StrictModel(BaseModel):
-    """The base of every config section: unknown keys are refused, values are frozen."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True, strict=False)
+from ._base import (
+    ConfigError,
+    FiniteFloat,
+    NonNegFloat,
+    PositiveFloat,
+    StrictModel,
+    check_actuator_step,
+    check_frames,
+    check_increasing,
+    load_file,
+    resolve_vehicle_path,
+    validate,
+)
+from ._laws import UPDATE_LAWS
 
 
 class RunSection(StrictModel):
@@ -226,9 +203,7 @@ class AdaptiveSection(_PoleSection):
     zero_lag_reference: bool = False
     q_weight: list[FiniteFloat] | None = None
     # Update law (jaxfc.adaptation): the quadratic law, or robust modifications of it.
-    law: Literal["quadratic", "projection", "dead_zone", "projection_dead_zone", "barrier"] = (
-        "quadratic"
-    )
+    law: Literal[tuple(UPDATE_LAWS)] = "quadratic"  # one of jaxfc.config.UPDATE_LAWS
     theta_max: PositiveFloat | None = None  # projection: bound on |Theta| (gain units, SI)
     projection_epsilon: PositiveFloat = 0.1
     dead_zone_radius_deg: PositiveFloat | None = None  # dead zone e_0 on |e| (deg, deg/s)
@@ -299,36 +274,6 @@ class RunConfig(StrictModel):
         return self.model_dump(mode="json", exclude_none=True)
 
 
-_UNION_TAGS = {
-    "zero",
-    "ramp",
-    "guidance",
-    "none",
-    "synthetic",
-    "gain_scheduled_pd",
-    "gain_scheduled_pid",
-    "adaptive_pd",
-    "adaptive_pid",
-}
-
-
-def _format_pydantic(err: ValidationError, source: str) -> str:
-    lines = []
-    for e in err.errors():
-        # Discriminated unions put the tag (e.g. 'adaptive_pd') into the location: drop it.
-        parts = [p for p in e["loc"] if p not in _UNION_TAGS]
-        loc = ".".join(str(p) if not isinstance(p, int) else f"[{p}]" for p in parts)
-        loc = loc.replace(".[", "[")
-        value = e.get("input")
-        if e["type"] == "extra_forbidden":
-            lines.append(f"{source}: unknown key {loc!r}; remove it or check its spelling")
-        elif e["type"] == "missing":
-            lines.append(f"{source}: {loc} is required")
-        else:
-            lines.append(f"{source}: {loc} = {value!r}: {e['msg']}")
-    return "\n".join(lines)
-
-
 def _check_rules(cfg: RunConfig, source: str) -> None:
     c = cfg.controller
     _check_poles(c, source)
@@ -349,13 +294,7 @@ def _check_rules(cfg: RunConfig, source: str) -> None:
                 raise ConfigError(
                     f"{source}: controller.gamma[{i}] = {g}: adaptation rates must be > 0"
                 )
-        needs = {
-            "projection": ("theta_max",),
-            "projection_dead_zone": ("theta_max", "dead_zone_radius_deg"),
-            "dead_zone": ("dead_zone_radius_deg",),
-            "barrier": ("barrier_f_max", "barrier_error_weight"),
-        }.get(c.law, ())
-        for key in needs:
+        for key in UPDATE_LAWS[c.law].needs:
             if getattr(c, key) is None:
                 raise ConfigError(
                     f"{source}: controller.law = {c.law!r} needs controller.{key} (not set)"
@@ -402,38 +341,22 @@ def _check_rules(cfg: RunConfig, source: str) -> None:
                 "fixed-step solve to resolve it"
             )
     if isinstance(cfg.command, GuidanceCommandSection):
-        _check_increasing(source, "command.time_s", cfg.command.time_s, cfg.command.attitude_deg)
+        check_increasing(source, "command.time_s", cfg.command.time_s, cfg.command.attitude_deg)
     run, act, sens = cfg.run, cfg.actuator, cfg.sensors
-    w_dt = act.natural_frequency_rad_s * run.dt_s
-    if w_dt > MAX_ACTUATOR_OMEGA_DT:
-        raise ConfigError(
-            f"{source}: run.dt_s = {run.dt_s}: too large for the actuator bandwidth "
-            f"actuator.natural_frequency_rad_s = {act.natural_frequency_rad_s} "
-            f"(omega dt = {w_dt:.3g}; the rule is omega dt <= {MAX_ACTUATOR_OMEGA_DT}, "
-            f"so dt_s <= {MAX_ACTUATOR_OMEGA_DT / act.natural_frequency_rad_s:.3g})"
-        )
-    period = 1.0 / sens.sample_rate_hz
-    steps = period / run.dt_s
-    if abs(steps - round(steps)) > 1e-6 * steps or round(steps) < 1:
-        raise ConfigError(
-            f"{source}: run.dt_s = {run.dt_s}: must divide the autopilot sample period "
-            f"1/sensors.sample_rate_hz = {period:.6g} s into whole steps (got {steps:.6g})"
-        )
-    frames = run.t_final_s / period
-    if abs(frames - round(frames)) > 1e-6 * frames:
-        raise ConfigError(
-            f"{source}: run.t_final_s = {run.t_final_s}: must be a whole number of "
-            f"autopilot frames of {period:.6g} s"
-        )
-
-
-def _check_increasing(source, name, knots, values):
-    from ..sim._schedule import check_table
-
-    try:
-        check_table(name, knots, values)
-    except ValueError as err:
-        raise ConfigError(f"{source}: {err}") from None
+    check_actuator_step(
+        source,
+        act.natural_frequency_rad_s,
+        run.dt_s,
+        "actuator.natural_frequency_rad_s",
+        "run.dt_s",
+    )
+    check_frames(
+        source,
+        run.t_final_s,
+        run.dt_s,
+        1.0 / sens.sample_rate_hz,
+        ("run.t_final_s", "run.dt_s", "1/sensors.sample_rate_hz"),
+    )
 
 
 def _check_saturation_avoidance(sa: SaturationAvoidanceSection, cfg: RunConfig, source: str):
@@ -449,12 +372,14 @@ def _check_saturation_avoidance(sa: SaturationAvoidanceSection, cfg: RunConfig, 
                 f"{source}: {key}.{name} = {value}: the safe limit must not exceed the "
                 f"actuator's physical limit actuator.{name} = {physical}"
             )
-    w_model = sa.model_frequency_rad_s
-    if w_model is not None and w_model * cfg.run.dt_s > MAX_ACTUATOR_OMEGA_DT:
-        raise ConfigError(
-            f"{source}: {key}.model_frequency_rad_s = {w_model}: too fast for run.dt_s = "
-            f"{cfg.run.dt_s} (omega dt = {w_model * cfg.run.dt_s:.3g}; the rule is omega dt "
-            f"<= {MAX_ACTUATOR_OMEGA_DT})"
+    if sa.model_frequency_rad_s is not None:
+        check_actuator_step(
+            source,
+            sa.model_frequency_rad_s,
+            cfg.run.dt_s,
+            f"{key}.model_frequency_rad_s",
+            "run.dt_s",
+            blame="omega",
         )
     if len(sa.projection_weight) != 2:
         raise ConfigError(
@@ -501,7 +426,7 @@ def _check_poles(c: GainScheduledSection | AdaptiveSection, source: str) -> None
                 f"{', '.join('controller.' + k for k in SCHEDULED_KEYS)} is a list, so there "
                 "is nothing to schedule; remove reference_time_s or give lists of values"
             )
-        _check_increasing(source, "controller.reference_time_s", knots, None)
+        check_increasing(source, "controller.reference_time_s", knots, None)
         for k in lists:
             if len(getattr(c, k)) != len(knots):
                 raise ConfigError(
@@ -533,17 +458,6 @@ def _reference_matrix(w: float, z: float, p: float, integral: bool) -> np.ndarra
     return np.array([[0.0, 1.0, 0.0], [a1, a2, a3], [1.0, 0.0, 0.0]])
 
 
-def validate(model: type[BaseModel], data: dict[str, Any], source: str, rules) -> Any:
-    """Parse ``data`` into ``model`` (pydantic), then apply ``rules(cfg, source)``; every
-    failure is a :class:`ConfigError` naming the field, the value and the rule."""
-    try:
-        cfg = model.model_validate(data)
-    except ValidationError as err:
-        raise ConfigError(_format_pydantic(err, source)) from None
-    rules(cfg, source)
-    return cfg
-
-
 def parse_config(data: dict[str, Any], source: str = "config") -> RunConfig:
     """Validate a config mapping; raise :class:`ConfigError` on any violated rule."""
     return validate(RunConfig, data, source, _check_rules)
@@ -551,74 +465,11 @@ def parse_config(data: dict[str, Any], source: str = "config") -> RunConfig:
 
 def load_config(path: str | Path, overrides: list[str] | None = None) -> RunConfig:
     """Read, override (``key=value`` strings) and validate a run config file."""
-    path = Path(path)
-    if not path.is_file():
-        raise ConfigError(f"config file not found: {path}")
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as err:
-        raise ConfigError(f"{path}: not valid TOML: {err}") from None
-    data = apply_overrides(data, overrides or [])
+    path, data = load_file(path, overrides)
     base = data.get("vehicle", {}).get("file")
     if base is not None:
         data.setdefault("vehicle", {})["file"] = str(resolve_vehicle_path(base, path.parent))
     return parse_config(data, source=path.name)
-
-
-def _parse_value(text: str) -> Any:
-    try:
-        return tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
-        return text
-
-
-def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
-    """Apply ``section.key=value`` overrides (values in TOML syntax; bare words are strings).
-
-    ``controller=...`` style whole-section replacement is not supported; set keys one by
-    one. Setting ``controller.kind`` drops the other controller keys of a different kind.
-    """
-    out = json.loads(json.dumps(data))
-    for item in overrides:
-        if "=" not in item:
-            raise ConfigError(f"override {item!r}: expected key=value, e.g. run.seed=3")
-        key, text = item.split("=", 1)
-        parts = key.strip().split(".")
-        if len(parts) < 2 or not all(parts):
-            raise ConfigError(f"override {item!r}: key must be section.field, e.g. run.seed")
-        node = out
-        for p in parts[:-1]:
-            node = node.setdefault(p, {})
-            if not isinstance(node, dict):
-                raise ConfigError(f"override {item!r}: {p!r} is not a section")
-        value = _parse_value(text.strip())
-        if parts[-1] == "kind" and node.get("kind") not in (None, value):
-            node.clear()
-        node[parts[-1]] = value
-    return out
-
-
-def resolve_vehicle_path(name: str, relative_to: Path | None = None) -> Path:
-    """Find a vehicle file: a path (absolute or relative to the config), or a bare name in
-    the project's ``configs/vehicles/`` (:data:`PROJECT_CONFIGS`, shipped with the package)."""
-    candidates = []
-    p = Path(name)
-    if p.is_absolute():
-        candidates.append(p)
-    else:
-        if relative_to is not None:
-            candidates.append(relative_to / p)
-        candidates.append(PROJECT_CONFIGS / "vehicles" / p)
-        if p.suffix == "":
-            candidates.append(PROJECT_CONFIGS / "vehicles" / f"{name}.toml")
-    for c in candidates:
-        if c.is_file():
-            return c.resolve()
-    raise ConfigError(
-        f"vehicle.file = {name!r}: no such vehicle file (looked in "
-        + ", ".join(str(c.parent.name + "/" + c.name) for c in candidates)
-        + ")"
-    )
 
 
 def config_hash(cfg: RunConfig) -> str:

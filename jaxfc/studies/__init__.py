@@ -48,7 +48,6 @@ from ._study_config import build_spec as build_spec
 from ._study_config import ChoiceSpec as ChoiceSpec
 from ._study_config import CorrelationSpec as CorrelationSpec
 from ._study_config import DistSpec as DistSpec
-from ._study_config import Finite as Finite
 from ._study_config import FixedSpec as FixedSpec
 from ._study_config import load_study as load_study
 from ._study_config import NormalSpec as NormalSpec

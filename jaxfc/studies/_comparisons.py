@@ -23,7 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 from tqdm import tqdm
 
-from ..config import _run as C
+from .. import config as C
 from ..config._build import build_closed_loop, case_key
 from ..loops._pitch_metrics import to_report_units
 from ..sim._simulate import BatchedSystem, simulate

@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..config import _run as C
+from .. import config as C
 from ..config._landing import CONTROLLERS, LandingConfig
 from ..loops._landing import LandingLoop
 from ..loops._pitch import PitchClosedLoop

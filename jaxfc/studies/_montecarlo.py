@@ -69,7 +69,7 @@ import pyarrow as pa
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from tqdm import tqdm
 
-from ..config import _run as C
+from .. import config as C
 from ..loops._pitch_metrics import to_report_units
 from ..sim._simulate import BatchedSystem, simulate
 from ..sim._system import Status

@@ -33,7 +33,7 @@ import jax
 import numpy as np
 import pyarrow.compute as pc
 
-from ..config import _run as C
+from .. import config as C
 from ..loops._pitch_metrics import to_report_units
 from ..sim._simulate import SimulationResult
 from . import _study_config as S

@@ -31,7 +31,7 @@ import jax
 import numpy as np
 import tomli_w
 
-from ..config import _run as C
+from .. import config as C
 from ..config._build import build_closed_loop, case_key
 from ..loops._pitch_metrics import UNITS, to_report_units
 from ..sim._simulate import SimulationResult, simulate

@@ -42,7 +42,6 @@ Example::
 from __future__ import annotations
 
 import json
-import tomllib
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -50,11 +49,16 @@ import jax.numpy as jnp
 import numpy as np
 from pydantic import Field, model_validator
 
-from ..config._run import ConfigError, StrictModel, apply_overrides, validate
+from ..config._base import (
+    ConfigError,
+    FiniteFloat,
+    StrictModel,
+    apply_overrides,
+    read_toml,
+    validate,
+)
 from . import _dispersion as D
 from ._loop_kinds import PITCH, LoopKind, kind_of_base, kind_of_config
-
-Finite = Annotated[float, Field(allow_inf_nan=False)]
 
 
 class StudySection(StrictModel):
@@ -72,34 +76,34 @@ class StudySection(StrictModel):
 
 class UniformSpec(StrictModel):
     dist: Literal["uniform"]
-    low: Finite
-    high: Finite
+    low: FiniteFloat
+    high: FiniteFloat
 
 
 class NormalSpec(StrictModel):
     dist: Literal["normal"]
-    mean: Finite = 0.0
-    std: Finite
+    mean: FiniteFloat = 0.0
+    std: FiniteFloat
 
 
 class TruncNormalSpec(StrictModel):
     dist: Literal["truncnormal"]
-    mean: Finite = 0.0
-    std: Finite
-    low: Finite | None = None
-    high: Finite | None = None
-    sigmas: Finite | None = None  # alternatively truncate at mean +- sigmas * std
+    mean: FiniteFloat = 0.0
+    std: FiniteFloat
+    low: FiniteFloat | None = None
+    high: FiniteFloat | None = None
+    sigmas: FiniteFloat | None = None  # alternatively truncate at mean +- sigmas * std
 
 
 class ChoiceSpec(StrictModel):
     dist: Literal["choice"]
-    values: list[Finite]
-    weights: list[Finite] | None = None
+    values: list[FiniteFloat]
+    weights: list[FiniteFloat] | None = None
 
 
 class FixedSpec(StrictModel):
     dist: Literal["fixed"]
-    value: Finite
+    value: FiniteFloat
 
 
 DistSpec = Annotated[
@@ -109,12 +113,12 @@ DistSpec = Annotated[
 
 class CorrelationSpec(StrictModel):
     names: list[str]
-    matrix: list[list[Finite]]
+    matrix: list[list[FiniteFloat]]
 
 
 class RequirementSpec(StrictModel):
-    max: Finite | None = None
-    min: Finite | None = None
+    max: FiniteFloat | None = None
+    min: FiniteFloat | None = None
     probability: Annotated[float, Field(gt=0, lt=1)] = 0.9973
     confidence: Annotated[float, Field(gt=0, lt=1)] = 0.9
 
@@ -232,10 +236,7 @@ def load_study(
     ``dispersions.*`` and ``requirements.*`` apply to the study; any other section
     (``run.*``, ``vehicle.*``, ``scenario.*``, ...) to the base config.
     """
-    path = Path(path)
-    if not path.is_file():
-        raise ConfigError(f"study file not found: {path}")
-    data = tomllib.loads(path.read_text())
+    path, data = read_toml(path, "study")
     own = [
         o for o in overrides or [] if o.split(".", 1)[0] in ("study", "dispersions", "requirements")
     ]

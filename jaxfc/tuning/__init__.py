@@ -64,14 +64,11 @@ from ._config import AcceptSpec as AcceptSpec
 from ._config import BaselineSection as BaselineSection
 from ._config import BoundsSpec as BoundsSpec
 from ._config import CasesSection as CasesSection
-from ._config import Count as Count
-from ._config import Finite as Finite
 from ._config import load_tuning as load_tuning
 from ._config import MarginSpec as MarginSpec
 from ._config import ObjectiveSection as ObjectiveSection
 from ._config import OptimizerSection as OptimizerSection
 from ._config import parse_tuning as parse_tuning
-from ._config import Positive as Positive
 from ._config import StabilityGuardSpec as StabilityGuardSpec
 from ._config import TuneConfig as TuneConfig
 from ._config import TUNING_SECTIONS as TUNING_SECTIONS

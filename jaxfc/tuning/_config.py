@@ -52,7 +52,6 @@ rule. Example (``configs/tuning/`` has annotated ones)::
 
 from __future__ import annotations
 
-import tomllib
 from pathlib import Path
 from typing import Annotated, Literal
 
@@ -60,20 +59,18 @@ import numpy as np
 import optax
 from pydantic import Field
 
-from ..config._run import (
+from ..config._base import (
     ConfigError,
-    RunConfig,
+    CountInt,
+    PositiveFloat,
     StrictModel,
     apply_overrides,
-    load_config,
+    read_toml,
     validate,
 )
+from ..config._run import RunConfig, load_config
 from ..studies import _study_config as S
 from ..studies._loop_kinds import PITCH
-
-Finite = Annotated[float, Field(allow_inf_nan=False)]
-Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
-Count = Annotated[int, Field(ge=1)]
 
 # Sections of a tuning file; overrides of any other section go to the base run config.
 TUNING_SECTIONS = (
@@ -95,22 +92,22 @@ class TuningSection(StrictModel):
     controller_set: str | None = None
     controller: str | None = None
     dispersions_from: str | None = None
-    t_final_s: Positive | None = None
+    t_final_s: PositiveFloat | None = None
 
 
 class BoundsSpec(StrictModel):
     """Open interval of a tunable, in its config unit (``None``: unbounded)."""
 
-    lower: Positive | None = None
-    upper: Positive | None = None
+    lower: PositiveFloat | None = None
+    upper: PositiveFloat | None = None
 
 
 class MarginSpec(StrictModel):
     times_s: list[Annotated[float, Field(ge=0, allow_inf_nan=False)]]
-    min_upper_gain_margin_db: Positive | None = None
-    min_lower_gain_margin_db: Positive | None = None
-    min_phase_margin_deg: Positive | None = None
-    weight: Positive = 1.0
+    min_upper_gain_margin_db: PositiveFloat | None = None
+    min_lower_gain_margin_db: PositiveFloat | None = None
+    min_phase_margin_deg: PositiveFloat | None = None
+    weight: PositiveFloat = 1.0
 
 
 class StabilityGuardSpec(StrictModel):
@@ -118,14 +115,14 @@ class StabilityGuardSpec(StrictModel):
 
     times_s: list[Annotated[float, Field(ge=0, allow_inf_nan=False)]]
     min_decay_rate_per_s: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 0.0
-    width_per_s: Positive = 0.5
-    weight: Positive = 1.0
+    width_per_s: PositiveFloat = 0.5
+    weight: PositiveFloat = 1.0
 
 
 class ObjectiveSection(StrictModel):
     weights: dict[str, Annotated[float, Field(ge=0, allow_inf_nan=False)]] = {"iae": 1.0}
     aggregation: Literal["mean", "worst_k", "cvar"] = "mean"
-    k: Count = 1
+    k: CountInt = 1
     alpha: Annotated[float, Field(ge=0, lt=1)] = 0.9
     divergence_penalty: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 100.0
     smoothing_band: Annotated[float, Field(gt=0, lt=1)] = 0.05
@@ -135,7 +132,7 @@ class ObjectiveSection(StrictModel):
 
 class CasesSection(StrictModel):
     seed: Annotated[int, Field(ge=0)] = 0
-    cases: Count = 32
+    cases: CountInt = 32
 
 
 class AcceptSpec(StrictModel):
@@ -143,35 +140,35 @@ class AcceptSpec(StrictModel):
 
     max_increase: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 0.0
     shrink: Annotated[float, Field(gt=0, lt=1)] = 0.5
-    max_tries: Count = 4
+    max_tries: CountInt = 4
 
 
 class OptimizerSection(StrictModel):
     name: str = "adam"
-    learning_rate: Positive = 0.05
+    learning_rate: PositiveFloat = 0.05
     steps: Annotated[int, Field(ge=0)] = 30
     lr_decay: Annotated[float, Field(gt=0, lt=1)] = 0.5
-    patience: Count | None = None
+    patience: CountInt | None = None
     min_improvement: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 0.0
     accept: AcceptSpec | None = None
-    starts: Count = 1
-    start_spread: Positive = 0.3  # multi-start: scale of N(0, I) around the start, in z
+    starts: CountInt = 1
+    start_spread: PositiveFloat = 0.3  # multi-start: scale of N(0, I) around the start, in z
     seed: Annotated[int, Field(ge=0)] = 0
-    memory_size: Count = 10  # lbfgs
-    max_linesearch_steps: Count = 20  # lbfgs
+    memory_size: CountInt = 10  # lbfgs
+    max_linesearch_steps: CountInt = 20  # lbfgs
     # How the gradient is taken (jaxfc.tuning.TuningProblem): "auto" picks forward mode
     # for few tunables and reverse mode (each frame rematerialised) for many.
     gradient: Literal["auto", "reverse", "reverse_block", "reverse_store", "forward"] = "auto"
-    block_frames: Count | None = None  # frames per block of "reverse_block"
+    block_frames: CountInt | None = None  # frames per block of "reverse_block"
 
 
 class BaselineSection(StrictModel):
     method: Literal["cmaes", "nelder_mead", "random_search", "none"] = "nelder_mead"
     evaluations: Annotated[int, Field(ge=0)] = 0  # 0: the gradient run's case budget
-    initial_step: Positive = 0.3  # simplex size / search scale in the unconstrained z
+    initial_step: PositiveFloat = 0.3  # simplex size / search scale in the unconstrained z
     seed: Annotated[int, Field(ge=0)] = 0
     population: int | None = None  # cmaes: candidates per generation (None: pycma's)
-    sigma: Positive | None = None  # cmaes: initial step size in z (None: initial_step)
+    sigma: PositiveFloat | None = None  # cmaes: initial step size in z (None: initial_step)
 
 
 class TuneConfig(StrictModel):
@@ -314,7 +311,7 @@ def _dispersion_study(cfg: TuneConfig, folder: Path, source: str) -> S.StudyConf
             raise ConfigError(
                 f"{source}: tuning.dispersions_from = {cfg.tuning.dispersions_from!r}: no such file"
             )
-        study = tomllib.loads(path.read_text())
+        _, study = read_toml(path, "study")
         data = {k: study.get(k, {} if k == "dispersions" else []) for k in data}
         where = path.name
     data["study"] = {"name": cfg.tuning.name, "base": cfg.tuning.base}
@@ -369,13 +366,7 @@ def load_tuning(path: str | Path, overrides: list[str] | None = None):
     """
     from ..studies._comparisons import load_controllers, with_controller
 
-    path = Path(path)
-    if not path.is_file():
-        raise ConfigError(f"tuning file not found: {path}")
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as err:
-        raise ConfigError(f"{path}: not valid TOML: {err}") from None
+    path, data = read_toml(path, "tuning")
     own = [o for o in overrides or [] if o.split(".", 1)[0] in TUNING_SECTIONS]
     rest = [o for o in overrides or [] if o not in own]
     cfg = parse_tuning(apply_overrides(data, own), path.name)

@@ -49,7 +49,7 @@ import tomli_w
 from jax.flatten_util import ravel_pytree
 from tqdm import tqdm
 
-from ..config import _run as C
+from .. import config as C
 from ..config._build import build_closed_loop
 from ..studies import _study_config as S
 from ..studies._runner import atomic_folder, package_versions
