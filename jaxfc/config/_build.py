@@ -28,7 +28,7 @@ from ..loops._pitch import PitchClosedLoop, PlantDynamics, PlantSensing
 from ..plants._flexible_slv import FlexiblePitchPlant
 from ..plants._rigid_slv import RigidPitchPlant, SimplifiedPitchPlant
 from ..sim._schedule import Schedule
-from ..vehicles._launch_vehicle import LaunchVehicle, load_launch_vehicle, perturb
+from ..vehicles._launch_vehicle import PERTURBATIONS, LaunchVehicle, load_launch_vehicle, perturb
 from . import _run as C
 from ._laws import UPDATE_LAWS
 
@@ -52,11 +52,15 @@ load_vehicle_cached.cache_clear = _load_vehicle.cache_clear
 def build_vehicle(cfg: C.RunConfig) -> tuple[LaunchVehicle, LaunchVehicle]:
     """``(nominal, perturbed)`` vehicles of the config."""
     nominal = load_vehicle_cached(str(Path(cfg.vehicle.file)))
-    p = cfg.perturbation.model_dump()
-    rigid = {k: p.pop(k) for k in ("thrust", "mass", "inertia", "aero", "axial")}
-    flexible = {k: v for k, v in p.items() if v != 0.0}
+    # Vehicle-wide factors always (so that their leaves have one type whatever the
+    # values); a slosh or bending factor only when set (a rigid vehicle has none).
+    fractions = {
+        k: v
+        for k, v in cfg.perturbation.model_dump().items()
+        if v != 0.0 or PERTURBATIONS[k].needs is None
+    }
     try:
-        perturbed = perturb(nominal, **rigid, **flexible)
+        perturbed = perturb(nominal, **fractions)
     except ValueError as err:
         raise C.ConfigError(f"perturbation: {err}") from None
     return nominal, perturbed

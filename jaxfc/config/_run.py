@@ -19,9 +19,10 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from pydantic import Field, model_validator
+from pydantic import Field, create_model, model_validator
 
 from ..sim._linalg import is_hurwitz
+from ..vehicles._launch_vehicle import PERTURBATIONS, VehiclePerturbation
 from ._base import (
     ConfigError,
     FiniteFloat,
@@ -55,23 +56,23 @@ class VehicleSection(StrictModel):
     plant: Literal["simplified", "rigid", "flexible"] = "rigid"
 
 
-class PerturbationSection(StrictModel):
-    """Fractional perturbations of physical quantities (0.1 = +10 %)."""
+def _fraction(p: VehiclePerturbation):
+    if p.minimum is None:
+        return FiniteFloat, Field(0.0, description=p.description)
+    bound = {"ge" if p.inclusive else "gt": p.minimum}
+    return Annotated[float, Field(allow_inf_nan=False, **bound)], Field(
+        0.0, description=p.description
+    )
 
-    thrust: Annotated[float, Field(gt=-1, allow_inf_nan=False)] = 0.0
-    mass: Annotated[float, Field(gt=-1, allow_inf_nan=False)] = 0.0
-    inertia: Annotated[float, Field(gt=-1, allow_inf_nan=False)] = 0.0
-    aero: Annotated[float, Field(gt=-1, allow_inf_nan=False)] = 0.0
-    axial: Annotated[float, Field(gt=-1, allow_inf_nan=False)] = 0.0
-    # Flexible vehicles only (the vehicle file's [slosh] / [bending] sections):
-    slosh_frequency: Annotated[float, Field(gt=-1, allow_inf_nan=False)] = 0.0
-    slosh_mass: Annotated[float, Field(ge=-1, allow_inf_nan=False)] = 0.0
-    bending_frequency: Annotated[float, Field(gt=-1, allow_inf_nan=False)] = 0.0
-    # Factor 1 + value on mode shape and slopes (-1 removes the coupling; -2 reverses every
-    # sign, a relabelling); sensor_slope scales only the slopes at the sensors (-2: the
-    # thesis's sign reversal of the sensed bending).
-    mode_shape: FiniteFloat = 0.0
-    sensor_slope: FiniteFloat = 0.0
+
+PerturbationSection = create_model(
+    "PerturbationSection",
+    __base__=StrictModel,
+    __doc__="Fractional perturbations of the vehicle's physical quantities (0.1 = +10 %); "
+    "one key per entry of jaxfc.vehicles.PERTURBATIONS (slosh and bending keys need a "
+    "vehicle with those sections).",
+    **{name: _fraction(p) for name, p in PERTURBATIONS.items()},
+)
 
 
 class ActuatorSection(StrictModel):

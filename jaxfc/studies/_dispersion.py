@@ -35,7 +35,7 @@ from jax.scipy.special import ndtr, ndtri
 
 from ..sim._linalg import matvec
 from ..vehicles._hl20 import PERTURBATION_KEYS, perturbation_target
-from ..vehicles._launch_vehicle import PERTURBATION_FACTORS
+from ..vehicles._launch_vehicle import PERTURBATIONS
 
 PARAMETER_STREAM = 0
 NOISE_STREAM = 1
@@ -136,7 +136,7 @@ class Quantity:
 
 def _factor(quantity: str):
     """Multiply the vehicle's perturbation factor of ``quantity`` by ``1 + value``."""
-    part, field = PERTURBATION_FACTORS[quantity]
+    part, field = PERTURBATIONS[quantity].part, PERTURBATIONS[quantity].field
 
     def get(loop):
         return getattr(part(loop.plant.vehicle), field)
@@ -162,27 +162,9 @@ def _shear_scale(loop, value):
 
 
 QUANTITIES: dict[str, Quantity] = {
-    "thrust": Quantity("thrust (gimballed and fixed), fraction", "-", _factor("thrust")),
-    "mass": Quantity("vehicle mass, fraction", "-", _factor("mass")),
-    "inertia": Quantity("pitch inertia, fraction", "-", _factor("inertia")),
-    "aero": Quantity("normal-force slope C_N_alpha, fraction", "-", _factor("aero")),
-    "axial": Quantity("axial-force coefficient, fraction", "-", _factor("axial")),
-    "slosh_frequency": Quantity(
-        "slosh pendulum frequency, fraction", "-", _factor("slosh_frequency"), needs="slosh"
-    ),
-    "slosh_mass": Quantity("slosh mass, fraction", "-", _factor("slosh_mass"), needs="slosh"),
-    "bending_frequency": Quantity(
-        "first bending-mode frequency, fraction", "-", _factor("bending_frequency"), needs="bending"
-    ),
-    "mode_shape": Quantity(
-        "mode shape and slopes (factor 1 + value)", "-", _factor("mode_shape"), needs="bending"
-    ),
-    "sensor_slope": Quantity(
-        "mode slopes at the sensors (factor 1 + value; -2 reverses)",
-        "-",
-        _factor("sensor_slope"),
-        needs="bending",
-    ),
+    **{
+        k: Quantity(p.description, "-", _factor(k), needs=p.needs) for k, p in PERTURBATIONS.items()
+    },
     "actuator_frequency": Quantity(
         "actuator natural frequency", "rad/s", _set(lambda lp: lp.actuator.natural_frequency)
     ),

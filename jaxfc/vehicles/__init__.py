@@ -7,11 +7,12 @@ from ._launch_vehicle import LaunchVehicle as LaunchVehicle
 from ._launch_vehicle import load_launch_vehicle as load_launch_vehicle
 from ._launch_vehicle import MACH_COLUMNS as MACH_COLUMNS
 from ._launch_vehicle import perturb as perturb
-from ._launch_vehicle import PERTURBATION_FACTORS as PERTURBATION_FACTORS
+from ._launch_vehicle import PERTURBATIONS as PERTURBATIONS
 from ._launch_vehicle import PitchCoefficients as PitchCoefficients
 from ._launch_vehicle import SLOSH_COLUMNS as SLOSH_COLUMNS
 from ._launch_vehicle import SloshModel as SloshModel
 from ._launch_vehicle import TIME_COLUMNS as TIME_COLUMNS
+from ._launch_vehicle import VehiclePerturbation as VehiclePerturbation
 from ._hl20 import AeroCoefficients as AeroCoefficients
 from ._hl20 import COEFFICIENTS as COEFFICIENTS
 from ._hl20 import ControlMixer as ControlMixer

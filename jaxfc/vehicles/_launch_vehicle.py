@@ -28,7 +28,10 @@ then gives every coefficient of the flexible model, eq. (3.16)-(3.17), at time `
 from __future__ import annotations
 
 import tomllib
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import equinox as eqx
 import jax.numpy as jnp
@@ -382,20 +385,82 @@ class LaunchVehicle(eqx.Module):
         )
 
 
-PERTURBATION_FACTORS = {
-    "thrust": (lambda v: v, "thrust_factor"),
-    "mass": (lambda v: v, "mass_factor"),
-    "inertia": (lambda v: v, "inertia_factor"),
-    "aero": (lambda v: v, "normal_force_factor"),
-    "axial": (lambda v: v, "axial_force_factor"),
-    "slosh_frequency": (lambda v: v.slosh, "frequency_factor"),
-    "slosh_mass": (lambda v: v.slosh, "mass_factor"),
-    "bending_frequency": (lambda v: v.bending, "frequency_factor"),
-    "mode_shape": (lambda v: v.bending, "mode_shape_factor"),
-    "sensor_slope": (lambda v: v.bending, "sensor_slope_factor"),
+@dataclass(frozen=True)
+class VehiclePerturbation:
+    """A perturbable physical quantity of a launch vehicle: the factor ``1 + fraction``
+    it scales. The one list of them (:data:`PERTURBATIONS`) serves :func:`perturb`, a run
+    config's ``[perturbation]`` section and the dispersion studies' vehicle quantities.
+
+    Attributes:
+        part: ``vehicle -> the module holding the factor`` (the vehicle, its slosh or its
+            bending model).
+        field: the factor's field on that module.
+        description: what the fraction scales.
+        needs: the vehicle section the quantity needs (``"slosh"``, ``"bending"``).
+        minimum: the fraction must exceed it (``None``: any finite fraction).
+        inclusive: the fraction may equal ``minimum``.
+    """
+
+    part: Callable[[Any], Any]
+    field: str
+    description: str
+    needs: str | None = None
+    minimum: float | None = -1.0
+    inclusive: bool = False
+
+
+def _vehicle(v):
+    return v
+
+
+def _slosh(v):
+    return v.slosh
+
+
+def _bending(v):
+    return v.bending
+
+
+PERTURBATIONS: dict[str, VehiclePerturbation] = {
+    "thrust": VehiclePerturbation(
+        _vehicle, "thrust_factor", "thrust (gimballed and fixed), fraction"
+    ),
+    "mass": VehiclePerturbation(_vehicle, "mass_factor", "vehicle mass, fraction"),
+    "inertia": VehiclePerturbation(_vehicle, "inertia_factor", "pitch inertia, fraction"),
+    "aero": VehiclePerturbation(
+        _vehicle, "normal_force_factor", "normal-force slope C_N_alpha, fraction"
+    ),
+    "axial": VehiclePerturbation(
+        _vehicle, "axial_force_factor", "axial-force coefficient, fraction"
+    ),
+    "slosh_frequency": VehiclePerturbation(
+        _slosh, "frequency_factor", "slosh pendulum frequency, fraction", needs="slosh"
+    ),
+    "slosh_mass": VehiclePerturbation(
+        _slosh, "mass_factor", "slosh mass, fraction", needs="slosh", inclusive=True
+    ),
+    "bending_frequency": VehiclePerturbation(
+        _bending, "frequency_factor", "first bending-mode frequency, fraction", needs="bending"
+    ),
+    # Factor 1 + value on mode shape and slopes (-1 removes the coupling; -2 reverses every
+    # sign, a relabelling); sensor_slope scales only the slopes at the sensors (-2: the
+    # thesis's sign reversal of the sensed bending).
+    "mode_shape": VehiclePerturbation(
+        _bending,
+        "mode_shape_factor",
+        "mode shape and slopes (factor 1 + value)",
+        needs="bending",
+        minimum=None,
+    ),
+    "sensor_slope": VehiclePerturbation(
+        _bending,
+        "sensor_slope_factor",
+        "mode slopes at the sensors (factor 1 + value; -2 reverses)",
+        needs="bending",
+        minimum=None,
+    ),
 }
-_NEEDS = {"slosh_frequency": "slosh", "slosh_mass": "slosh"}
-_NEEDS.update({k: "bending" for k in ("bending_frequency", "mode_shape", "sensor_slope")})
+"""Every perturbable quantity of a launch vehicle, by name (``perturb``'s keywords)."""
 
 
 def perturb(vehicle: LaunchVehicle, **fractions: ArrayLike) -> LaunchVehicle:
@@ -418,13 +483,13 @@ def perturb(vehicle: LaunchVehicle, **fractions: ArrayLike) -> LaunchVehicle:
         ValueError: an unknown keyword, or a slosh/bending keyword for a vehicle without
             that model.
     """
-    unknown = sorted(set(fractions) - set(PERTURBATION_FACTORS))
+    unknown = sorted(set(fractions) - set(PERTURBATIONS))
     if unknown:
         raise ValueError(
-            f"perturb: unknown quantity {unknown[0]!r}; known quantities are {sorted(PERTURBATION_FACTORS)}"
+            f"perturb: unknown quantity {unknown[0]!r}; known quantities are {sorted(PERTURBATIONS)}"
         )
     for key in fractions:
-        part = _NEEDS.get(key)
+        part = PERTURBATIONS[key].needs
         if part is not None and getattr(vehicle, part) is None:
             raise ValueError(
                 f"perturb: {key!r} needs a vehicle with a [{part}] section; "
@@ -433,9 +498,7 @@ def perturb(vehicle: LaunchVehicle, **fractions: ArrayLike) -> LaunchVehicle:
     keys = list(fractions)
     values = [jnp.asarray(1.0 + jnp.asarray(fractions[k], dtype=float)) for k in keys]
     return eqx.tree_at(
-        lambda v: [
-            getattr(PERTURBATION_FACTORS[k][0](v), PERTURBATION_FACTORS[k][1]) for k in keys
-        ],
+        lambda v: [getattr(PERTURBATIONS[k].part(v), PERTURBATIONS[k].field) for k in keys],
         vehicle,
         values,
     )
