@@ -93,55 +93,78 @@ _ANGLE_TERMS = ANGLE_METRICS | {"position_limit_excess", "rate_limit_excess"}
 class SurrogateLoop(AbstractWrappedSystem):
     """A pitch closed loop with the integrals of the module docstring as extra states.
 
-    State: the closed loop's, plus ``"tuning"`` = the integrals of
-    :data:`SURROGATE_INTEGRALS` (s, s, rad s, rad), which the objective reads from the
-    final state. Its metrics are the pitch loop's (:data:`~jaxfc.closed_loop.PITCH_METRICS`,
-    which :data:`TERMS` names); everything but :meth:`init` and :meth:`vector_field`
-    is forwarded to the closed loop (:class:`~jaxfc.system.AbstractWrappedSystem`).
+    State: the closed loop's, plus ``"tuning"`` = the integrals named by ``integrals``
+    (by default all of :data:`SURROGATE_INTEGRALS`: s, s, rad s, rad), which the
+    objective reads from the final state. Its metrics are the pitch loop's
+    (:data:`~jaxfc.closed_loop.PITCH_METRICS`, which :data:`TERMS` names); everything but
+    :meth:`init` and :meth:`vector_field` is forwarded to the closed loop
+    (:class:`~jaxfc.system.AbstractWrappedSystem`).
 
     Attributes:
         system: the closed loop (:class:`~jaxfc.closed_loop.PitchClosedLoop`).
         band: the smoothing band ``b`` as a fraction of the limit.
+        integrals: static; the surrogate integrals to integrate, a subset of
+            :data:`SURROGATE_INTEGRALS` in its order (:meth:`Objective.surrogates`: a
+            flight integrates only those its objective reads, each integrand costing
+            every vector-field evaluation of every case).
     """
 
     system: PitchClosedLoop
     band: float = eqx.field(static=True, default=0.05)
+    integrals: tuple[str, ...] = eqx.field(static=True, default=SURROGATE_INTEGRALS)
     metrics: ClassVar[tuple[Metric, ...]] = PITCH_METRICS
 
+    def __check_init__(self):
+        if self.integrals != tuple(n for n in SURROGATE_INTEGRALS if n in self.integrals):
+            raise ValueError(
+                f"SurrogateLoop: integrals {self.integrals} must be names of "
+                f"SURROGATE_INTEGRALS {SURROGATE_INTEGRALS}, in that order"
+            )
+
     def init(self):
-        return {**self.system.init(), "tuning": jnp.zeros(len(SURROGATE_INTEGRALS))}
+        return {**self.system.init(), "tuning": jnp.zeros(len(self.integrals))}
 
     def vector_field(self, t, y, meas):
         lp, act = self.system, self.system.actuator
         dy = lp.vector_field(t, y, meas)
         delta = act.deflection(y["actuator"])
-        seen = lp.autopilot_input(y, meas, t)
-        delta_c = lp.controller.command(t, y["controller"], seen, lp.command(t))
         b = self.band
         near = lambda x, limit: jax.nn.sigmoid((jnp.abs(x) / limit - 1.0 + b) / (b / 4.0))  # noqa: E731
-        demand = act.natural_frequency * jnp.abs(
-            jnp.clip(delta_c, -act.position_limit, act.position_limit) - delta
-        )
-        dy["tuning"] = jnp.stack(
-            [
-                near(delta, act.position_limit),
-                near(act.rate(y["actuator"]), act.rate_limit),
-                jax.nn.relu(jnp.abs(delta_c) - act.position_limit),
-                jax.nn.relu(demand - act.rate_limit),
-            ]
-        )
+        need = set(self.integrals)
+        if need & {"position_limit_excess", "rate_limit_excess"}:
+            seen = lp.autopilot_input(y, meas, t)
+            delta_c = lp.controller.command(t, y["controller"], seen, lp.command(t))
+        rates = {}
+        if "smooth_time_on_position_limit" in need:
+            rates["smooth_time_on_position_limit"] = near(delta, act.position_limit)
+        if "smooth_time_on_rate_limit" in need:
+            rates["smooth_time_on_rate_limit"] = near(act.rate(y["actuator"]), act.rate_limit)
+        if "position_limit_excess" in need:
+            rates["position_limit_excess"] = jax.nn.relu(jnp.abs(delta_c) - act.position_limit)
+        if "rate_limit_excess" in need:
+            demand = act.natural_frequency * jnp.abs(
+                jnp.clip(delta_c, -act.position_limit, act.position_limit) - delta
+            )
+            rates["rate_limit_excess"] = jax.nn.relu(demand - act.rate_limit)
+        dy["tuning"] = jnp.stack([rates[n] for n in self.integrals])
         return dy
 
 
-def case_terms(result, smooth: bool) -> dict:
-    """Per-case terms in report units from a :class:`SurrogateLoop` simulation."""
-    extra = result.final_state["tuning"]
+def case_terms(result, smooth: bool, integrals=SURROGATE_INTEGRALS) -> dict:
+    """Per-case terms in report units from a :class:`SurrogateLoop` simulation that
+    integrated ``integrals`` (``()``: a flight of the closed loop alone); a term whose
+    integral was not integrated is left out."""
     m = dict(result.metrics)
-    for i, name in enumerate(SURROGATE_INTEGRALS):
-        m[name] = extra[..., i]
+    if integrals:
+        extra = result.final_state["tuning"]
+        for i, name in enumerate(integrals):
+            m[name] = extra[..., i]
     if smooth:
         for exact, surrogate in _SMOOTH.items():
-            m[exact] = m[surrogate]
+            if surrogate in m:
+                m[exact] = m[surrogate]
+            else:
+                m.pop(exact, None)  # not its smooth value: leave it out
     return {k: v * _DEGREES if k in _ANGLE_TERMS else v for k, v in m.items() if k in TERMS}
 
 
@@ -344,24 +367,49 @@ class Objective:
         if unknown:
             raise ValueError(f"objective term {unknown[0]!r} unknown; terms: {', '.join(TERMS)}")
 
+    def surrogates(self, report: bool) -> tuple[str, ...]:
+        """The surrogate integrals (:data:`SURROGATE_INTEGRALS`, in order) a flight must
+        integrate: those the weighted terms read, as themselves or, for the smooth
+        objective, as the smooth stand-ins of the time-on-limit terms; with ``report``
+        also the two excess terms of :data:`TERMS`, which every evaluation reports."""
+        need = {_SMOOTH.get(k, k) for k in self.weights} | set(self.weights)
+        if report:
+            need |= {"position_limit_excess", "rate_limit_excess"}
+        return tuple(n for n in SURROGATE_INTEGRALS if n in need)
+
     def simulate(
-        self, loop, apply, values, keys, t_final, dt, solver="heun", gradient=None, block=None
+        self,
+        loop,
+        apply,
+        values,
+        keys,
+        t_final,
+        dt,
+        solver="heun",
+        gradient=None,
+        block=None,
+        integrals=SURROGATE_INTEGRALS,
     ):
         """Simulate the batch ``apply(loop, values_i)`` with noise ``keys_i``
         (``gradient``, ``block``: how the flight is to be differentiated, see
-        :func:`~jaxfc.simulate.simulate`)."""
+        :func:`~jaxfc.simulate.simulate`), integrating the surrogate ``integrals``
+        (:meth:`surrogates`; ``()``: the closed loop alone, as a study flies it)."""
         n = keys.shape[0]
-        system = BatchedSystem(
-            SurrogateLoop(loop, self.band),
-            values,
-            lambda s, v: SurrogateLoop(apply(s.system, v), s.band),
-            n,
-        )
+        if integrals:
+            system = BatchedSystem(
+                SurrogateLoop(loop, self.band, integrals),
+                values,
+                lambda s, v: SurrogateLoop(apply(s.system, v), s.band, s.integrals),
+                n,
+            )
+        else:
+            system = BatchedSystem(loop, values, apply, n)
         return simulate(system, keys, t_final, dt, solver, gradient=gradient, block=block)
 
-    def parts(self, result, smooth: bool) -> dict:
-        """Per-case terms, per-case values and the aggregate of a batch simulation."""
-        terms = case_terms(result, smooth)
+    def parts(self, result, smooth: bool, integrals=SURROGATE_INTEGRALS) -> dict:
+        """Per-case terms, per-case values and the aggregate of a batch simulation that
+        integrated the surrogate ``integrals`` (:meth:`simulate`)."""
+        terms = case_terms(result, smooth, integrals)
         diverged = (result.status != 0).astype(float)
         per_case = sum(w * terms[k] for k, w in self.weights.items())
         per_case = per_case + self.divergence_penalty * diverged

@@ -145,7 +145,7 @@ class TuningProblem:
             self._value_and_grad = eqx.filter_jit(
                 jax.value_and_grad(self._smooth_with_aux, has_aux=True)
             )
-        self._evaluate = eqx.filter_jit(lambda *a: self._forward(*a, gradient=None))
+        self._evaluate = eqx.filter_jit(lambda *a: self._forward(*a, gradient=None, report=True))
 
     def tuned_loop(self, z):
         return self.space.apply(self.loop, z)
@@ -184,10 +184,17 @@ class TuningProblem:
         g, sigma = self._stability(z, self.loop)
         return {"guard": float(g), "worst_pole": float(sigma)}
 
-    def _forward(self, z, loop, names, values, keys, found, gradient="differentiated"):
+    def _forward(
+        self, z, loop, names, values, keys, found, gradient="differentiated", report=False
+    ):
+        """The flight's objectives and parts; with ``report`` every term of
+        :data:`~jaxfc.tuning.objective.TERMS` per case (what :meth:`evaluate` reports),
+        otherwise the weighted terms only (the gradient's flight integrates no surrogate
+        its objective does not read)."""
         self.traces += 1  # Python runs only while tracing: counts compilations
         if gradient == "differentiated":
             gradient = self.gradient_mode
+        integrals = self.objective.surrogates(report)
         tuned = self.space.apply(loop, z)
         result = self.objective.simulate(
             tuned,
@@ -199,10 +206,11 @@ class TuningProblem:
             self.solver,
             gradient,
             self.block,
+            integrals,
         )
         penalty, margins = self._margins(tuned, found)
-        smooth = self.objective.parts(result, smooth=True)
-        exact = self.objective.parts(result, smooth=False)
+        smooth = self.objective.parts(result, smooth=True, integrals=integrals)
+        exact = self.objective.parts(result, smooth=False, integrals=integrals)
         return {
             "smooth": smooth["value"] + penalty,
             "exact": exact["value"] + penalty,
@@ -331,6 +339,8 @@ class TuningProblem:
 
     def _forward_population(self, zs, loop, names, values, keys, found, gradient=None):
         self.traces += 1  # Python runs only while tracing: counts compilations
+        # Flown for a report (every term) unless differentiated, as in _forward.
+        integrals = self.objective.surrogates(report=gradient is None)
         params, case_keys, size, n, tuned = self._population_batch(zs, loop, values, keys)
 
         def build(lp, p):
@@ -346,6 +356,7 @@ class TuningProblem:
             self.solver,
             gradient,
             self.block,
+            integrals,
         )
         # Candidate by candidate from the same leaves (vectorised, it rounds otherwise).
         penalty, margins = jax.tree_util.tree_map(
@@ -355,8 +366,8 @@ class TuningProblem:
                 for p in range(size)
             ],
         )
-        smooth = self.objective.parts(result, smooth=True)
-        exact = self.objective.parts(result, smooth=False)
+        smooth = self.objective.parts(result, smooth=True, integrals=integrals)
+        exact = self.objective.parts(result, smooth=False, integrals=integrals)
         rows = lambda x: x.reshape((size, n) + x.shape[1:])  # noqa: E731
         return {
             "margin_penalty": penalty,
