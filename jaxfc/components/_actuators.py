@@ -21,7 +21,9 @@ from __future__ import annotations
 
 import equinox as eqx
 import jax.numpy as jnp
-from jaxtyping import Array, Float
+from jaxtyping import Array, Bool, Float
+
+from ..sim._system import LIMIT_TOLERANCE
 
 Scalar = Float[Array, ""]
 
@@ -57,6 +59,15 @@ class SecondOrderActuator(eqx.Module):
             (x[0] <= -self.position_limit) & (rate < 0)
         )
         return jnp.where(at_stop, 0.0, rate)
+
+    def on_limits(self, x: Float[Array, " 2"]) -> tuple[Bool[Array, ""], Bool[Array, ""]]:
+        """``(on the position limit, on the rate limit)`` at state ``x``: the applied
+        deflection and rate within :data:`~jaxfc.sim.LIMIT_TOLERANCE` of their limits (the
+        indicators of the time-on-limit metrics)."""
+        return (
+            jnp.abs(self.deflection(x)) >= self.position_limit * (1 - LIMIT_TOLERANCE),
+            jnp.abs(self.rate(x)) >= self.rate_limit * (1 - LIMIT_TOLERANCE),
+        )
 
     def derivative(self, x: Float[Array, " 2"], command: Scalar) -> Float[Array, " 2"]:
         w, lim = self.natural_frequency, self.position_limit

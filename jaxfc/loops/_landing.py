@@ -56,7 +56,6 @@ from ..components._commands import TabulatedCommand
 from ..controllers._rlv_mrac import RLVAdaptiveAutopilot
 from ..plants._rlv import RLVPlant, Wind
 from ..sim._system import (
-    LIMIT_TOLERANCE,
     NON_FINITE,
     AbstractSystem,
     Metric,
@@ -245,9 +244,8 @@ class LandingLoop(AbstractSystem):
         x_dot = self.plant.derivative(t, x, surfaces_to_effectors(surfaces), self.gusts(t))
         _, alpha, beta = self.plant.air_data(x, self.gusts(t))
         act = surfaces[ACTUATED_INDICES]
-        on_position = jnp.any(jnp.abs(act) >= self.actuators.position_limit * (1 - LIMIT_TOLERANCE))
-        on_rate = jnp.any(
-            jnp.abs(self.surface_rates(y)) >= self.actuators.rate_limit * (1 - LIMIT_TOLERANCE)
+        on_position, on_rate = jax.tree.map(
+            jnp.any, jax.vmap(SecondOrderActuator.on_limits)(self.actuators, y["actuator"])
         )
         metrics_dot = jnp.stack(  # the integrands of LANDING_METRICS, in order
             [

@@ -36,7 +36,6 @@ from ..components._sensors import PitchSensors
 from ..controllers._base import AbstractController
 from ..plants._base import AbstractPitchPlant
 from ..sim._system import (
-    LIMIT_TOLERANCE,
     NON_FINITE,
     AbstractSystem,
     Metric,
@@ -185,10 +184,7 @@ class PitchClosedLoop(AbstractSystem):
         delta_c = self.controller.command(t, y["controller"], meas, u_c)
         x_dot = self.plant.derivative(t, y["plant"], delta, self.alpha_wind(t))
         act_dot = self.actuator.derivative(y["actuator"], delta_c)
-        on_position = jnp.abs(delta) >= self.actuator.position_limit * (1 - LIMIT_TOLERANCE)
-        on_rate = jnp.abs(self.actuator.rate(y["actuator"])) >= self.actuator.rate_limit * (
-            1 - LIMIT_TOLERANCE
-        )
+        on_position, on_rate = self.actuator.on_limits(y["actuator"])
         metrics_dot = jnp.stack(  # the integrands of PITCH_METRICS, in order
             [
                 jnp.abs(u_c - y["plant"][0]),
