@@ -59,7 +59,7 @@ from bench_simulate import hand_scan  # noqa: E402
 from numpy_reference import FlexibleModel, Model, numpy_batched, scipy_per_case  # noqa: E402
 
 from jaxfc import xla_setup  # noqa: E402
-from jaxfc.config import PROJECT_CONFIGS, parse_config  # noqa: E402
+from jaxfc.config import parse_config  # noqa: E402
 from jaxfc.sim import BatchedSystem, frame_counts  # noqa: E402
 from jaxfc.studies import (
     ChunkRunner,  # noqa: E402
@@ -67,6 +67,7 @@ from jaxfc.studies import (
     with_controller,  # noqa: E402
 )
 from jaxfc.studies import _dispersion as D  # noqa: E402
+from jaxfc.vehicles import PROJECT_CONFIGS  # noqa: E402
 
 STUDIES = {  # study file, the adaptive PID of its controller set
     "flexible": ("default.toml", "Adaptive PID, quadratic"),

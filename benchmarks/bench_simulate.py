@@ -28,10 +28,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxfc.config import PROJECT_CONFIGS
 from jaxfc.sim import BatchedSystem, frame_counts, simulate
 from jaxfc.studies import ChunkRunner, load_study, with_controller
 from jaxfc.studies import _dispersion as D
+from jaxfc.vehicles import PROJECT_CONFIGS
 
 
 def hand_scan(system, key, t_final, dt):

@@ -25,11 +25,11 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from jaxfc.config import PROJECT_CONFIGS, build_closed_loop
+from jaxfc.config import build_closed_loop
 from jaxfc.sim import BatchedSystem, Schedule
 from jaxfc.studies import _dispersion as D
 from jaxfc.studies import load_study, with_controller
-from jaxfc.vehicles import LaunchVehicle
+from jaxfc.vehicles import PROJECT_CONFIGS, LaunchVehicle
 
 STEPS = 2_000
 REPEATS = 5

@@ -70,7 +70,7 @@ def test_the_venv_imports_the_installed_package_not_the_checkout(installed):
         [
             python,
             "-c",
-            "import json, jaxfc, jaxfc.config as c, sys; print(json.dumps("
+            "import json, jaxfc, jaxfc.vehicles as c, sys; print(json.dumps("
             "[jaxfc.__file__, str(c.PROJECT_CONFIGS), sys.prefix]))",
         ],
         work,

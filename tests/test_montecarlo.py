@@ -341,8 +341,8 @@ def test_flexible_study_case_is_bit_for_bit_the_same_alone_and_in_a_chunk():
     show a last-bit difference growing through the flight)."""
     import jax
 
-    from jaxfc.config import PROJECT_CONFIGS
     from jaxfc.studies import ChunkRunner, with_controller
+    from jaxfc.vehicles import PROJECT_CONFIGS
 
     study, base, controllers = load_study(PROJECT_CONFIGS / "studies" / "default.toml")
     cfg = with_controller(base, controllers["Adaptive PID, BLF"], save_history=False)
@@ -358,7 +358,7 @@ FLEX_CHUNKS = """
 def flex_chunks(devices):
     \"\"\"32 cases of the default study's loop over 2 s, in two chunks of 16 on ``devices``.\"\"\"
     import numpy as np
-    from jaxfc.config import PROJECT_CONFIGS
+    from jaxfc.vehicles import PROJECT_CONFIGS
     from jaxfc.studies import ChunkRunner
     from jaxfc.studies import with_controller
     from jaxfc.studies import build_spec, load_study
@@ -415,8 +415,8 @@ def test_every_default_study_loop_is_free_of_library_and_host_calls():
     import jax
     import jax.numpy as jnp
 
-    from jaxfc.config import PROJECT_CONFIGS
     from jaxfc.studies import ChunkRunner, with_controller
+    from jaxfc.vehicles import PROJECT_CONFIGS
 
     study, base, controllers = load_study(
         PROJECT_CONFIGS / "studies" / "default.toml", ["run.t_final_s=0.1"]

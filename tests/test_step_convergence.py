@@ -5,8 +5,8 @@ times smaller, on dispersed cases through the pitch-over."""
 import numpy as np
 import pytest
 
-from jaxfc.config import PROJECT_CONFIGS
 from jaxfc.studies import ChunkRunner, build_spec, load_study, with_controller
+from jaxfc.vehicles import PROJECT_CONFIGS
 
 # The continuous metrics; the times on limits count samples and are not step-smooth.
 CONTINUOUS = ("iae", "control_effort", "peak_deflection", "peak_alpha", "peak_attitude_error")

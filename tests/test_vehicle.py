@@ -118,3 +118,29 @@ def test_bad_vehicle_tables_are_rejected(tmp_path, root):
             load_launch_vehicle(_write_vehicle(tmp_path, src, edit))
     with pytest.raises(FileNotFoundError, match="vehicle file not found"):
         load_launch_vehicle(tmp_path / "nope.toml")
+
+
+def test_a_vehicle_loads_by_its_shipped_name_and_its_factors_are_typed_as_perturbed():
+    """``load_launch_vehicle("slv_generic")`` finds the shipped file; a nominal vehicle's
+    factors have the type perturb() writes, so nominal and perturbed vehicles share one
+    compiled program."""
+    import jax
+    import jax.numpy as jnp
+
+    from jaxfc.vehicles import PROJECT_CONFIGS, find_vehicle_file, load_reentry_vehicle
+
+    named = load_launch_vehicle("slv_generic")
+    assert (
+        find_vehicle_file("slv_generic")
+        == (PROJECT_CONFIGS / "vehicles" / "slv_generic.toml").resolve()
+    )
+    assert load_reentry_vehicle("hl20").name == "hl20"
+    moved = perturb(named, thrust=0.0, mass=0.0, inertia=0.0, aero=0.0, axial=0.0)
+    leaves = lambda v: [
+        (x.dtype, x.weak_type) for x in jax.tree.leaves(v) if isinstance(x, jnp.ndarray)
+    ]  # noqa: E731
+    assert leaves(named) == leaves(moved)
+    with pytest.raises(
+        FileNotFoundError, match=r"vehicle file not found: nope: no such vehicle file"
+    ):
+        load_launch_vehicle("nope")

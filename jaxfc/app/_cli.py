@@ -17,7 +17,7 @@
   (``configs/tuning/quick_rigid.toml``).
 
 The defaults, the vehicle files and every file under ``configs/`` ship with the package
-(:data:`jaxfc.config.PROJECT_CONFIGS`), so an installed jaxfc runs them from any folder.
+(:data:`jaxfc.vehicles.PROJECT_CONFIGS`), so an installed jaxfc runs them from any folder.
 
 Errors in a config are reported, with the field, the value and the rule, before
 anything is compiled, and exit with status 2. Errors of a study folder's store (a
@@ -37,7 +37,7 @@ from ..config._run import ConfigError, load_config
 from ..studies._store import StoreError
 
 DEFAULT_CONFIG = "default_run.toml"
-DEFAULT_STUDY = ("studies", "default.toml")  # under jaxfc.config.PROJECT_CONFIGS
+DEFAULT_STUDY = ("studies", "default.toml")  # under jaxfc.vehicles.PROJECT_CONFIGS
 DEFAULT_TUNING = ("tuning", "quick_rigid.toml")
 
 
@@ -84,7 +84,7 @@ def _use_cpu_cores(requested: int | None) -> None:
 
 
 def _cmd_mc(args) -> int:
-    from ..config import PROJECT_CONFIGS
+    from ..vehicles import PROJECT_CONFIGS
     from ..studies._montecarlo import run_study
     from ..studies._report import write_report
 
@@ -114,7 +114,7 @@ def _cmd_report(args) -> int:
 
 
 def _cmd_tune(args) -> int:
-    from ..config import PROJECT_CONFIGS
+    from ..vehicles import PROJECT_CONFIGS
     from ..tuning._run import run_tuning
 
     path = Path(args.config) if args.config else PROJECT_CONFIGS.joinpath(*DEFAULT_TUNING)

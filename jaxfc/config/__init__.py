@@ -12,7 +12,6 @@ from ._base import load_file as load_file
 from ._base import MAX_ACTUATOR_OMEGA_DT as MAX_ACTUATOR_OMEGA_DT
 from ._base import NonNegFloat as NonNegFloat
 from ._base import PositiveFloat as PositiveFloat
-from ._base import PROJECT_CONFIGS as PROJECT_CONFIGS
 from ._base import read_toml as read_toml
 from ._base import resolve_vehicle_path as resolve_vehicle_path
 from ._base import StrictModel as StrictModel

@@ -10,7 +10,6 @@ from __future__ import annotations
 import json
 import tomllib
 from collections.abc import Callable, Iterable
-from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -18,22 +17,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from ..sim._schedule import check_table
 from ..sim._simulate import frame_counts
-
-
-def _project_configs() -> Path:
-    """The project's ``configs/`` tree: shipped inside the installed package as
-    ``jaxfc/data`` (a wheel; ``setup.py`` maps ``configs/`` to it), or ``configs/`` beside
-    the package source (a source checkout or an editable install). One copy of each file
-    either way."""
-    packaged = Path(str(resources.files("jaxfc") / "data"))
-    if packaged.is_dir():
-        return packaged
-    return Path(__file__).resolve().parents[2] / "configs"
-
-
-# Vehicle files (``vehicles/``), the default study (``studies/default.toml``), the default
-# tuning (``tuning/quick_rigid.toml``) and what they reference.
-PROJECT_CONFIGS = _project_configs()
+from ..vehicles._files import find_vehicle_file
 
 
 # Explicit Heun is stable for |lambda dt| < 2; for accuracy on the actuator's poles we
@@ -156,26 +140,12 @@ def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any
 
 
 def resolve_vehicle_path(name: str, relative_to: Path | None = None) -> Path:
-    """Find a vehicle file: a path (absolute or relative to the config), or a bare name in
-    the project's ``configs/vehicles/`` (:data:`PROJECT_CONFIGS`, shipped with the package)."""
-    candidates = []
-    p = Path(name)
-    if p.is_absolute():
-        candidates.append(p)
-    else:
-        if relative_to is not None:
-            candidates.append(relative_to / p)
-        candidates.append(PROJECT_CONFIGS / "vehicles" / p)
-        if p.suffix == "":
-            candidates.append(PROJECT_CONFIGS / "vehicles" / f"{name}.toml")
-    for c in candidates:
-        if c.is_file():
-            return c.resolve()
-    raise ConfigError(
-        f"vehicle.file = {name!r}: no such vehicle file (looked in "
-        + ", ".join(str(c.parent.name + "/" + c.name) for c in candidates)
-        + ")"
-    )
+    """:func:`jaxfc.vehicles.find_vehicle_file`, its failure a :class:`ConfigError` of the
+    field ``vehicle.file``."""
+    try:
+        return find_vehicle_file(name, relative_to)
+    except FileNotFoundError as err:
+        raise ConfigError(f"vehicle.file = {name!r}: {err}") from None
 
 
 def check_actuator_step(

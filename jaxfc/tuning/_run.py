@@ -53,6 +53,7 @@ from .. import config as C
 from ..config._build import build_closed_loop
 from ..studies import _study_config as S
 from ..studies._runner import atomic_folder, package_versions
+from ..vehicles._files import PROJECT_CONFIGS
 from ._config import TuneConfig, load_tuning
 from ._objective import MARGIN_KEYS, TERMS, MarginRequirement, Objective, StabilityGuard
 from ._optimise import (
@@ -138,7 +139,7 @@ def build_problem(cfg: TuneConfig, base: C.RunConfig, study: S.StudyConfig):
 def _portable(d: dict) -> dict:
     """A config dict whose vehicle file is named as the project names it (no machine path)."""
     f = Path(d["vehicle"]["file"])
-    if f.parent.resolve() == (C.PROJECT_CONFIGS / "vehicles").resolve():
+    if f.parent.resolve() == (PROJECT_CONFIGS / "vehicles").resolve():
         d["vehicle"]["file"] = f.stem
     return d
 

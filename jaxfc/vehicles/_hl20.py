@@ -79,6 +79,7 @@ import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
 from ..sim._schedule import check_table
+from ._files import find_vehicle_file
 
 Scalar = Float[Array, ""]
 
@@ -737,7 +738,10 @@ def load_reentry_vehicle(path: str | Path) -> ReentryVehicle:
     """
     path = Path(path)
     if not path.is_file():
-        raise FileNotFoundError(f"vehicle file not found: {path}")
+        try:
+            path = find_vehicle_file(path)
+        except FileNotFoundError as err:
+            raise FileNotFoundError(f"vehicle file not found: {path}: {err}") from None
     try:
         with path.open("rb") as f:
             data = tomllib.load(f)

@@ -40,6 +40,7 @@ from jaxtyping import Array, ArrayLike, Float
 
 from ..components._atmosphere import StandardAtmosphere
 from ..sim._schedule import Schedule, check_table
+from ._files import find_vehicle_file
 
 Scalar = Float[Array, ""]
 
@@ -69,7 +70,9 @@ class PitchCoefficients(eqx.Module):
 
 
 def _one() -> Scalar:
-    return jnp.array(1.0)
+    # strongly typed, as perturb() writes them: a nominal and a perturbed vehicle have
+    # leaves of one type, so one compiled program serves both
+    return jnp.array(1.0, dtype=float)
 
 
 class SloshModel(eqx.Module):
@@ -248,11 +251,11 @@ class LaunchVehicle(eqx.Module):
     reference_area: Scalar
     gimbal_station: Scalar
     atmosphere: StandardAtmosphere
-    thrust_factor: Scalar = eqx.field(default_factory=lambda: jnp.array(1.0))
-    mass_factor: Scalar = eqx.field(default_factory=lambda: jnp.array(1.0))
-    inertia_factor: Scalar = eqx.field(default_factory=lambda: jnp.array(1.0))
-    normal_force_factor: Scalar = eqx.field(default_factory=lambda: jnp.array(1.0))
-    axial_force_factor: Scalar = eqx.field(default_factory=lambda: jnp.array(1.0))
+    thrust_factor: Scalar = eqx.field(default_factory=_one)
+    mass_factor: Scalar = eqx.field(default_factory=_one)
+    inertia_factor: Scalar = eqx.field(default_factory=_one)
+    normal_force_factor: Scalar = eqx.field(default_factory=_one)
+    axial_force_factor: Scalar = eqx.field(default_factory=_one)
     slosh: SloshModel | None = None
     bending: BendingMode | None = None
 
@@ -641,7 +644,10 @@ def load_launch_vehicle(path: str | Path) -> LaunchVehicle:
     """
     path = Path(path)
     if not path.is_file():
-        raise FileNotFoundError(f"vehicle file not found: {path}")
+        try:
+            path = find_vehicle_file(path)
+        except FileNotFoundError as err:
+            raise FileNotFoundError(f"vehicle file not found: {path}: {err}") from None
     with path.open("rb") as f:
         data = tomllib.load(f)
     kind = data.get("vehicle", {}).get("kind")

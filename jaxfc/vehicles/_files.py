@@ -1,0 +1,50 @@
+"""Where jaxfc's shipped data lives, and finding a vehicle file by name."""
+
+from __future__ import annotations
+
+from importlib import resources
+from pathlib import Path
+
+
+def _project_configs() -> Path:
+    """The project's ``configs/`` tree: shipped inside the installed package as
+    ``jaxfc/data`` (a wheel; ``setup.py`` maps ``configs/`` to it), or ``configs/`` beside
+    the package source (a source checkout or an editable install). One copy of each file
+    either way."""
+    packaged = Path(str(resources.files("jaxfc") / "data"))
+    if packaged.is_dir():
+        return packaged
+    return Path(__file__).resolve().parents[2] / "configs"
+
+
+# Vehicle files (``vehicles/``), the default study (``studies/default.toml``), the default
+# tuning (``tuning/quick_rigid.toml``) and what they reference.
+PROJECT_CONFIGS = _project_configs()
+
+
+def find_vehicle_file(name: str | Path, relative_to: Path | None = None) -> Path:
+    """A vehicle file: a path (absolute, or relative to ``relative_to``), or a bare name of
+    the project's ``configs/vehicles/`` (:data:`PROJECT_CONFIGS`, shipped with the
+    package), with or without ``.toml``: ``find_vehicle_file("hl20")``.
+
+    Raises:
+        FileNotFoundError: no such file, naming the places looked in.
+    """
+    p = Path(name)
+    candidates = []
+    if p.is_absolute():
+        candidates.append(p)
+    else:
+        if relative_to is not None:
+            candidates.append(relative_to / p)
+        candidates.append(PROJECT_CONFIGS / "vehicles" / p)
+        if p.suffix == "":
+            candidates.append(PROJECT_CONFIGS / "vehicles" / f"{p}.toml")
+    for c in candidates:
+        if c.is_file():
+            return c.resolve()
+    raise FileNotFoundError(
+        "no such vehicle file (looked in "
+        + ", ".join(str(c.parent.name + "/" + c.name) for c in candidates)
+        + ")"
+    )
