@@ -136,9 +136,10 @@ def test_a_vehicle_loads_by_its_shipped_name_and_its_factors_are_typed_as_pertur
     )
     assert load_reentry_vehicle("hl20").name == "hl20"
     moved = perturb(named, thrust=0.0, mass=0.0, inertia=0.0, aero=0.0, axial=0.0)
-    leaves = lambda v: [
-        (x.dtype, x.weak_type) for x in jax.tree.leaves(v) if isinstance(x, jnp.ndarray)
-    ]  # noqa: E731
+
+    def leaves(v):
+        return [(x.dtype, x.weak_type) for x in jax.tree.leaves(v) if isinstance(x, jnp.ndarray)]
+
     assert leaves(named) == leaves(moved)
     with pytest.raises(
         FileNotFoundError, match=r"vehicle file not found: nope: no such vehicle file"
