@@ -12,6 +12,8 @@
 * :mod:`~jaxfc.tuning` - the optax loop with a NaN/inf guard, step acceptance
   (backtracking) and early stopping, L-BFGS with a zoom line search, multi-start, and
   the derivative-free baselines (CMA-ES, Nelder-Mead, random search).
+* :mod:`~jaxfc.tuning` - what differs by loop kind (:class:`TuningKind`: the launch
+  vehicle's pitch loop, the HL-20's landing loop): tunables, terms, base config, tuned config.
 * :mod:`~jaxfc.tuning` - ``jaxfc tune``: a tuning config to a tuning folder (tuned
   run config, report, figures).
 
@@ -23,11 +25,13 @@ rematerialised): :func:`~jaxfc.sim.simulate` says how each mode keeps the flight
 
 from ._parameters import Bounds as Bounds
 from ._parameters import get_parameters as get_parameters
+from ._parameters import LANDING_TUNABLES as LANDING_TUNABLES
 from ._parameters import ParameterSpace as ParameterSpace
 from ._parameters import projection_load as projection_load
 from ._parameters import rematch_initial_gains as rematch_initial_gains
 from ._parameters import set_parameters as set_parameters
 from ._parameters import Tunable as Tunable
+from ._parameters import TUNABLE_TABLES as TUNABLE_TABLES
 from ._parameters import TUNABLES as TUNABLES
 from ._objective import aggregate as aggregate
 from ._objective import case_terms as case_terms
@@ -39,8 +43,12 @@ from ._objective import MarginRequirement as MarginRequirement
 from ._objective import Objective as Objective
 from ._objective import stability_penalty as stability_penalty
 from ._objective import StabilityGuard as StabilityGuard
+from ._objective import LANDING_TERMS as LANDING_TERMS
+from ._objective import PITCH_TERMS as PITCH_TERMS
 from ._objective import SURROGATE_INTEGRALS as SURROGATE_INTEGRALS
 from ._objective import SurrogateLoop as SurrogateLoop
+from ._objective import TERM_SETS as TERM_SETS
+from ._objective import TermSet as TermSet
 from ._objective import TERMS as TERMS
 from ._objective import worst_pole as worst_pole
 from ._problem import CaseBatch as CaseBatch
@@ -60,6 +68,14 @@ from ._optimise import optimise as optimise
 from ._optimise import optimise_starts as optimise_starts
 from ._optimise import random_search as random_search
 from ._optimise import spread_starts as spread_starts
+from ._kinds import LANDING_TUNING as LANDING_TUNING
+from ._kinds import LandingTuning as LandingTuning
+from ._kinds import PITCH_TUNING as PITCH_TUNING
+from ._kinds import PitchTuning as PitchTuning
+from ._kinds import project_vehicle as project_vehicle
+from ._kinds import TUNING_KINDS as TUNING_KINDS
+from ._kinds import tuning_kind_of as tuning_kind_of
+from ._kinds import TuningKind as TuningKind
 from ._config import AcceptSpec as AcceptSpec
 from ._config import BaselineSection as BaselineSection
 from ._config import BoundsSpec as BoundsSpec

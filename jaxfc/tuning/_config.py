@@ -55,7 +55,6 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Annotated, Literal
 
-import numpy as np
 import optax
 from pydantic import Field
 
@@ -68,9 +67,8 @@ from ..config._base import (
     read_toml,
     validate,
 )
-from ..config._run import RunConfig, load_config
 from ..studies import _study_config as S
-from ..studies._loop_kinds import PITCH
+from ..studies._loop_kinds import PITCH, kind_of_base
 
 # Sections of a tuning file; overrides of any other section go to the base run config.
 TUNING_SECTIONS = (
@@ -188,27 +186,16 @@ class TuneConfig(StrictModel):
         return self.model_dump(mode="json", exclude_none=True)
 
 
-def _check(cfg: TuneConfig, source: str) -> None:
-    from ._objective import TERMS
-    from ._parameters import TUNABLES
+def _check(cfg: TuneConfig, source: str, kind: str = "pitch") -> None:
+    from ._kinds import TUNING_KINDS
 
-    if not cfg.tunables:
-        raise ConfigError(f"{source}: tunables: select at least one of {', '.join(TUNABLES)}")
+    TUNING_KINDS[kind].check_names(cfg, source)
     for name, b in cfg.tunables.items():
-        if name not in TUNABLES:
-            raise ConfigError(
-                f"{source}: tunables.{name}: unknown tunable; tunables: {', '.join(TUNABLES)}"
-            )
         if b.lower is not None and b.upper is not None and not b.upper > b.lower:
             raise ConfigError(
                 f"{source}: tunables.{name}: upper ({b.upper}) must exceed lower ({b.lower})"
             )
     o = cfg.objective
-    for term in o.weights:
-        if term not in TERMS:
-            raise ConfigError(
-                f"{source}: objective.weights.{term}: unknown term; terms: {', '.join(TERMS)}"
-            )
     if (
         not any(w > 0 for w in o.weights.values())
         and o.margins is None
@@ -293,12 +280,13 @@ def _check_baseline(cfg: TuneConfig, source: str) -> None:
         )
 
 
-def parse_tuning(data: dict, source: str = "tuning") -> TuneConfig:
-    """Validate a tuning mapping (structure and rules that need no base config)."""
-    return validate(TuneConfig, data, source, _check)
+def parse_tuning(data: dict, source: str = "tuning", kind: str = "pitch") -> TuneConfig:
+    """Validate a tuning mapping (structure and rules that need no base config) for a
+    base of loop kind ``kind`` (``"pitch"`` or ``"landing"``: whose tunables and terms)."""
+    return validate(TuneConfig, data, source, lambda cfg, src: _check(cfg, src, kind))
 
 
-def _dispersion_study(cfg: TuneConfig, folder: Path, source: str) -> S.StudyConfig:
+def _dispersion_study(cfg: TuneConfig, folder: Path, source: str, kind=PITCH) -> S.StudyConfig:
     """The dispersions as a validated study (inline, or those of ``dispersions_from``)."""
     data = {
         "dispersions": cfg.to_dict()["dispersions"],
@@ -315,96 +303,34 @@ def _dispersion_study(cfg: TuneConfig, folder: Path, source: str) -> S.StudyConf
         data = {k: study.get(k, {} if k == "dispersions" else []) for k in data}
         where = path.name
     data["study"] = {"name": cfg.tuning.name, "base": cfg.tuning.base}
-    return S.parse_study(data, where)
-
-
-def _check_tunables(cfg: TuneConfig, base: RunConfig, source: str) -> None:
-    """Each tunable exists in the controller, and its start lies inside its bounds."""
-    from ..config._build import build_closed_loop
-    from ._parameters import TUNABLES
-
-    c = base.controller
-    if c.kind.startswith("gain_scheduled"):
-        raise ConfigError(
-            f"{source}: the controller is {c.kind!r}: tuning reaches the adaptive autopilots' "
-            "numbers (reference model, Gamma, bounds); choose an adaptive controller"
-        )
-    loop = build_closed_loop(base)
-    size = 0
-    for name, b in cfg.tunables.items():
-        t = TUNABLES[name]
-        try:
-            value = np.asarray(t.get(loop))
-        except (ValueError, AttributeError):
-            raise ConfigError(
-                f"{source}: tunables.{name}: the controller ({c.kind}, law {c.law!r}) has no "
-                f"{t.description}; it needs controller.{t.config_key}"
-            ) from None
-        start = value / t.scale
-        size += start.size
-        lo = -np.inf if b.lower is None else b.lower
-        hi = np.inf if b.upper is None else b.upper
-        if not (np.all(start > lo) and np.all(start < hi) and np.all(start > 0)):
-            raise ConfigError(
-                f"{source}: tunables.{name}: the starting value controller.{t.config_key} = "
-                f"{np.round(start, 6).tolist()} must lie strictly inside (lower, upper) = "
-                f"({b.lower}, {b.upper}) and be > 0"
-            )
-    if cfg.baseline.method == "cmaes" and size < 2:
-        raise ConfigError(
-            f"{source}: baseline.method = 'cmaes': CMA-ES needs at least 2 tuned numbers; "
-            f"the tunables {list(cfg.tunables)} have {size}"
-        )
+    return S.parse_study(data, where, kind)
 
 
 def load_tuning(path: str | Path, overrides: list[str] | None = None):
-    """``(tuning config, base run config, dispersion study)``, all validated.
+    """``(tuning config, base config, dispersion study)``, all validated.
 
-    Overrides of the tuning file's sections (:data:`TUNING_SECTIONS`) apply to it; any
-    other (``run.*``, ``vehicle.*``, ``controller.*``, ...) to the base run config, after
-    the controller is taken from the controller set.
+    The base config is a run config (:class:`~jaxfc.config.RunConfig`, the pitch loop) or
+    a landing config (:class:`~jaxfc.config.LandingConfig`), by the base file's sections
+    (:func:`jaxfc.studies.kind_of_base`); :class:`~jaxfc.tuning.TuningKind` says what
+    differs. Overrides of the tuning file's sections (:data:`TUNING_SECTIONS`) apply to
+    it; any other (``run.*``, ``vehicle.*``, ``controller.*``, ``controllers.*``, ...) to
+    the base config, after the controller is taken from the controller set.
     """
-    from ..studies._comparisons import load_controllers, with_controller
+    from ._kinds import TUNING_KINDS
 
     path, data = read_toml(path, "tuning")
     own = [o for o in overrides or [] if o.split(".", 1)[0] in TUNING_SECTIONS]
     rest = [o for o in overrides or [] if o not in own]
-    cfg = parse_tuning(apply_overrides(data, own), path.name)
-    t = cfg.tuning
-    base_path = path.parent / t.base
-    base = load_config(base_path)
-    if t.controller_set or t.controller:
-        if not (t.controller_set and t.controller):
-            raise ConfigError(
-                f"{path.name}: tuning.controller_set and tuning.controller go together"
-            )
-        table = load_controllers(path.parent / t.controller_set, keyed=True)
-        if t.controller not in table:
-            raise ConfigError(
-                f"{path.name}: tuning.controller = {t.controller!r}: not in {t.controller_set} "
-                f"(has {list(table)})"
-            )
-        base = with_controller(base, table[t.controller][1])
-    run = {"save_history": False}
-    if t.t_final_s is not None:
-        run["t_final_s"] = t.t_final_s
-    d = base.to_dict()
-    d["run"].update(run)
-    d = apply_overrides(d, rest)
-    from ..config._run import parse_config
-
-    base = parse_config(d, source=f"{path.name} (base {base_path.name})")
-    study = _dispersion_study(cfg, path.parent, path.name)
-    PITCH.check_base(study, base, path.name)  # the tuner tunes the pitch loop
-    _check_tunables(cfg, base, path.name)
-    for key in ("margins", "stability_guard"):
-        m = getattr(cfg.objective, key)
-        if m is None:
-            continue
-        for i, tm in enumerate(m.times_s):
-            if tm > base.run.t_final_s:
-                raise ConfigError(
-                    f"{path.name}: objective.{key}.times_s[{i}] = {tm}: after the end of "
-                    f"the flight (run.t_final_s = {base.run.t_final_s})"
-                )
+    data = apply_overrides(data, own)
+    # The base's loop kind (read from its sections, as a study reads it) says which
+    # tunables and terms the file may name.
+    base_name = data.get("tuning", {}).get("base") if isinstance(data.get("tuning"), dict) else None
+    kind = kind_of_base(path.parent / base_name) if isinstance(base_name, str) else PITCH
+    tk = TUNING_KINDS[kind.name]
+    cfg = parse_tuning(data, path.name, kind.name)
+    base_path = path.parent / cfg.tuning.base
+    base = tk.load_base(cfg, base_path, rest, path)
+    study = _dispersion_study(cfg, path.parent, path.name, kind)
+    kind.check_base(study, base, path.name)
+    tk.check(cfg, base, path.name)
     return cfg, base, study

@@ -49,6 +49,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..analysis._margins import loop_margins, loop_matrices
+from ..loops._landing import LANDING_METRICS
 from ..loops._pitch import PITCH_METRICS, PitchClosedLoop
 from ..loops._pitch_metrics import ANGLE_METRICS, UNITS
 from ..sim._simulate import BatchedSystem, simulate
@@ -73,6 +74,54 @@ _SMOOTH = {
     "time_on_rate_limit": "smooth_time_on_rate_limit",
 }
 _ANGLE_TERMS = ANGLE_METRICS | {"position_limit_excess", "rate_limit_excess"}
+
+
+@dataclass(frozen=True)
+class TermSet:
+    """The objective terms of one loop kind.
+
+    Attributes:
+        units: term -> its report unit (the weights are per report unit).
+        angle: the terms converted from rad (rad s, rad/s) to deg.
+        smooth: exact term -> the surrogate integral the gradient objective uses for it.
+        integrals: the surrogate integrals a flight can integrate (:class:`SurrogateLoop`;
+            ``()``: none, the loop flies alone).
+        reported: surrogate integrals every report evaluation integrates.
+        without_gradient: terms whose gradient is zero almost everywhere and which have no
+            smooth surrogate: refused for a gradient method.
+    """
+
+    units: dict
+    angle: frozenset
+    smooth: dict
+    integrals: tuple[str, ...]
+    reported: frozenset = frozenset()
+    without_gradient: frozenset = frozenset()
+
+
+PITCH_TERMS = TermSet(
+    TERMS,
+    frozenset(_ANGLE_TERMS),
+    _SMOOTH,
+    SURROGATE_INTEGRALS,
+    frozenset({"position_limit_excess", "rate_limit_excess"}),
+)
+"""The pitch loop's terms (:data:`TERMS`): its metrics, the smooth time-on-limit
+surrogates and the two excess integrals of :class:`SurrogateLoop`."""
+
+LANDING_TERMS = TermSet(
+    {m.name: m.report_unit for m in LANDING_METRICS},
+    frozenset(m.name for m in LANDING_METRICS if m.angle),
+    {},
+    (),
+    without_gradient=frozenset({"time_on_position_limit", "time_on_rate_limit"}),
+)
+"""The landing loop's terms: its declared metrics (:data:`~jaxfc.loops.LANDING_METRICS`),
+read by name. Its time-on-limit metrics integrate an indicator (any of three surfaces on
+its limit) and have no smooth surrogate here: a gradient tuning refuses them."""
+
+TERM_SETS = {"pitch": PITCH_TERMS, "landing": LANDING_TERMS}
+"""Loop kind -> its :class:`TermSet`."""
 
 
 class SurrogateLoop(AbstractWrappedSystem):
@@ -135,22 +184,24 @@ class SurrogateLoop(AbstractWrappedSystem):
         return dy
 
 
-def case_terms(result, smooth: bool, integrals=SURROGATE_INTEGRALS) -> dict:
-    """Per-case terms in report units from a :class:`SurrogateLoop` simulation that
-    integrated ``integrals`` (``()``: a flight of the closed loop alone); a term whose
-    integral was not integrated is left out."""
+def case_terms(
+    result, smooth: bool, integrals=SURROGATE_INTEGRALS, terms: TermSet = PITCH_TERMS
+) -> dict:
+    """Per-case terms (of ``terms``, the loop kind's) in report units from a
+    :class:`SurrogateLoop` simulation that integrated ``integrals`` (``()``: a flight of
+    the closed loop alone); a term whose integral was not integrated is left out."""
     m = dict(result.metrics)
     if integrals:
         extra = result.final_state["tuning"]
         for i, name in enumerate(integrals):
             m[name] = extra[..., i]
     if smooth:
-        for exact, surrogate in _SMOOTH.items():
+        for exact, surrogate in terms.smooth.items():
             if surrogate in m:
                 m[exact] = m[surrogate]
             else:
                 m.pop(exact, None)  # not its smooth value: leave it out
-    return {k: v * _DEGREES if k in _ANGLE_TERMS else v for k, v in m.items() if k in TERMS}
+    return {k: v * _DEGREES if k in terms.angle else v for k, v in m.items() if k in terms.units}
 
 
 def aggregate(values, kind: str = "mean", k: int = 1, alpha: float = 0.9):
@@ -330,12 +381,14 @@ class Objective:
     """A weighted, aggregated objective over a batch of cases (module docstring).
 
     Attributes:
-        weights: term name (:data:`TERMS`) -> weight (per report unit).
+        weights: term name (of the loop kind's :class:`TermSet`; pitch: :data:`TERMS`)
+            -> weight (per report unit).
         aggregation: ``"mean"``, ``"worst_k"`` or ``"cvar"``; ``k``, ``alpha`` its numbers.
         divergence_penalty: added to a diverged case's value.
         margins: a :class:`MarginRequirement`, or ``None``.
         band: the surrogates' smoothing band (fraction of the limit).
         stability: a :class:`StabilityGuard`, or ``None``.
+        kind: the loop kind (:data:`TERM_SETS`) whose terms ``weights`` names.
     """
 
     weights: dict = field(default_factory=lambda: {"iae": 1.0})
@@ -346,21 +399,34 @@ class Objective:
     margins: MarginRequirement | None = None
     band: float = 0.05
     stability: StabilityGuard | None = None
+    kind: str = "pitch"
 
     def __post_init__(self):
-        unknown = [t for t in self.weights if t not in TERMS]
+        if self.kind not in TERM_SETS:
+            raise ValueError(f"loop kind {self.kind!r} unknown; kinds: {', '.join(TERM_SETS)}")
+        units = self.terms.units
+        unknown = [t for t in self.weights if t not in units]
         if unknown:
-            raise ValueError(f"objective term {unknown[0]!r} unknown; terms: {', '.join(TERMS)}")
+            raise ValueError(
+                f"objective term {unknown[0]!r} unknown for the {self.kind} loop; terms: "
+                + ", ".join(units)
+            )
+
+    @property
+    def terms(self) -> TermSet:
+        """The loop kind's :class:`TermSet`."""
+        return TERM_SETS[self.kind]
 
     def surrogates(self, report: bool) -> tuple[str, ...]:
         """The surrogate integrals (:data:`SURROGATE_INTEGRALS`, in order) a flight must
         integrate: those the weighted terms read, as themselves or, for the smooth
         objective, as the smooth stand-ins of the time-on-limit terms; with ``report``
         also the two excess terms of :data:`TERMS`, which every evaluation reports."""
-        need = {_SMOOTH.get(k, k) for k in self.weights} | set(self.weights)
+        terms = self.terms
+        need = {terms.smooth.get(k, k) for k in self.weights} | set(self.weights)
         if report:
-            need |= {"position_limit_excess", "rate_limit_excess"}
-        return tuple(n for n in SURROGATE_INTEGRALS if n in need)
+            need |= terms.reported
+        return tuple(n for n in terms.integrals if n in need)
 
     def simulate(
         self,
@@ -394,7 +460,7 @@ class Objective:
     def parts(self, result, smooth: bool, integrals=SURROGATE_INTEGRALS) -> dict:
         """Per-case terms, per-case values and the aggregate of a batch simulation that
         integrated the surrogate ``integrals`` (:meth:`simulate`)."""
-        terms = case_terms(result, smooth, integrals)
+        terms = case_terms(result, smooth, integrals, self.terms)
         diverged = (result.status != 0).astype(float)
         per_case = sum(w * terms[k] for k, w in self.weights.items())
         per_case = per_case + self.divergence_penalty * diverged

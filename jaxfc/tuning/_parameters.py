@@ -123,6 +123,30 @@ TUNABLES: dict[str, Tunable] = {
 }
 
 
+def _landing_rates(channel: str) -> Callable:
+    return lambda lp: _base_law(getattr(lp.autopilot, channel).law).gamma
+
+
+LANDING_TUNABLES: dict[str, Tunable] = {
+    f"gamma_{channel}": Tunable(
+        _landing_rates(channel),
+        f"gamma_{channel}",
+        description=f"{channel} adaptation rates Gamma (SI, radians): one shared by every "
+        f"gain of the channel, or one per regressor entry ({size}), as the base config "
+        "gives them",
+        listed=True,
+    )
+    for channel, size in (("longitudinal", 5), ("lateral", 8))
+}
+"""The landing loop's tunables (:class:`~jaxfc.loops.LandingLoop`): the adaptation rates
+of its two channels, written back to ``controllers.<law>`` of the landing config. The
+reference models are not tunable: their design is NumPy pole placement at build time
+(``jaxfc.config.build_landing``), not traceable."""
+
+TUNABLE_TABLES: dict[str, dict[str, Tunable]] = {"pitch": TUNABLES, "landing": LANDING_TUNABLES}
+"""Loop kind (:data:`jaxfc.studies.KINDS`) -> its tunables."""
+
+
 @dataclass(frozen=True)
 class Bounds:
     """Open interval ``(lower, upper)`` of a tunable in SI units (``None``: unbounded)."""
@@ -156,22 +180,51 @@ class Bounds:
 class ParameterSpace(eqx.Module):
     """The selected tunables of one closed loop and their reparameterisation.
 
+    A *tied* tunable is one number shared by every entry of its leaf (a landing
+    channel's rates given as one value): its value has shape ``(1,)`` and
+    :meth:`apply` broadcasts it over the leaf.
+
     Attributes:
-        names: keys of :data:`TUNABLES` (static).
+        names: keys of the loop kind's tunables (:data:`TUNABLE_TABLES`), static.
         bounds: one :class:`Bounds` per name (SI), static.
         design_time: the MRAC design time (s) at which initial gains are matched.
+        kind: static, the loop kind whose tunables ``names`` are (``"pitch"``: :data:`TUNABLES`).
+        tied: static, per name whether it is tied (``()``: none).
     """
 
     names: tuple[str, ...] = eqx.field(static=True)
     bounds: tuple[Bounds, ...] = eqx.field(static=True)
     design_time: float = eqx.field(static=True, default=0.0)
+    kind: str = eqx.field(static=True, default="pitch")
+    tied: tuple[bool, ...] = eqx.field(static=True, default=())
 
     def __check_init__(self):
-        unknown = [n for n in self.names if n not in TUNABLES]
+        if self.kind not in TUNABLE_TABLES:
+            raise ValueError(f"loop kind {self.kind!r} unknown; kinds: {sorted(TUNABLE_TABLES)}")
+        table = TUNABLE_TABLES[self.kind]
+        unknown = [n for n in self.names if n not in table]
         if unknown:
-            raise ValueError(f"tunable {unknown[0]!r} unknown; tunables: {sorted(TUNABLES)}")
+            raise ValueError(
+                f"tunable {unknown[0]!r} unknown for the {self.kind} loop; tunables: "
+                f"{sorted(table)}"
+            )
         if len(self.bounds) != len(self.names):
             raise ValueError("ParameterSpace: one Bounds per tunable name")
+        if self.tied and len(self.tied) != len(self.names):
+            raise ValueError("ParameterSpace: tied needs one flag per tunable name")
+
+    @property
+    def table(self) -> dict[str, Tunable]:
+        """The loop kind's tunables (:data:`TUNABLE_TABLES`)."""
+        return TUNABLE_TABLES[self.kind]
+
+    def _is_tied(self, i: int) -> bool:
+        return bool(self.tied) and self.tied[i]
+
+    def get(self, loop, name: str):
+        """The SI value of tunable ``name`` in ``loop`` (a tied one: its first entry, ``(1,)``)."""
+        leaf = self.table[name].get(loop)
+        return leaf[:1] if self._is_tied(self.names.index(name)) else leaf
 
     @classmethod
     def unbounded(cls, names, design_time: float = 0.0) -> ParameterSpace:
@@ -179,13 +232,12 @@ class ParameterSpace(eqx.Module):
 
     def values(self, loop) -> dict:
         """The tunables' current SI values in ``loop``."""
-        return {n: TUNABLES[n].get(loop) for n in self.names}
+        return {n: self.get(loop, n) for n in self.names}
 
     def initial(self, loop) -> dict:
         """The unconstrained ``z`` of ``loop``'s current values."""
         return {
-            n: b.forward(TUNABLES[n].get(loop))
-            for n, b in zip(self.names, self.bounds, strict=True)
+            n: b.forward(self.get(loop, n)) for n, b in zip(self.names, self.bounds, strict=True)
         }
 
     def size(self, loop) -> int:
@@ -205,14 +257,20 @@ class ParameterSpace(eqx.Module):
 
     def apply(self, loop, z: dict):
         """``loop`` with the tunables set from unconstrained ``z`` (gains re-matched)."""
-        values = self.to_values(z)
+        values, table = self.to_values(z), self.table
         old = loop
+        leaves = [table[n].get(loop) for n in self.names]
         loop = eqx.tree_at(
-            lambda lp: [TUNABLES[n].get(lp) for n in self.names],
+            lambda lp: [table[n].get(lp) for n in self.names],
             loop,
-            [jnp.asarray(values[n], dtype=TUNABLES[n].get(loop).dtype) for n in self.names],
+            [
+                jnp.broadcast_to(jnp.asarray(values[n], dtype=leaf.dtype), leaf.shape)
+                if self._is_tied(i)
+                else jnp.asarray(values[n], dtype=leaf.dtype)
+                for i, (n, leaf) in enumerate(zip(self.names, leaves, strict=True))
+            ],
         )
-        if any(TUNABLES[n].reference for n in self.names):
+        if any(table[n].reference for n in self.names):
             loop = rematch_initial_gains(old, loop, self.design_time)
         return loop
 
@@ -220,7 +278,7 @@ class ParameterSpace(eqx.Module):
         """``{config_key: value}`` in config units of ``z`` (see :attr:`Tunable.listed`)."""
         out = {}
         for name, value in self.to_values(z).items():
-            t = TUNABLES[name]
+            t = self.table[name]
             v = np.asarray(value, dtype=float) / t.scale
             out[t.config_key] = v.tolist() if t.listed or v.size > 1 else float(v.reshape(()))
         return out
@@ -255,8 +313,9 @@ def projection_load(loop):
     projects onto an ellipsoid: the initial (matched) gains' share of the projection's
     inner set, which must stay below 1 (Lemma 3.2; ``jaxfc.config`` refuses a config
     beyond it). Re-matching the gains to a tuned reference model, or tuning the bound,
-    can push it over. ``None`` if the loop's controller has no such projection."""
-    if not isinstance(loop.controller, MRAC):
+    can push it over. ``None`` if the loop's controller has no such projection (or the
+    loop has no single ``controller``, as the landing loop)."""
+    if not isinstance(getattr(loop, "controller", None), MRAC):
         return None
     law = next((w for w in law_chain(loop.controller.law) if isinstance(w, ProjectionLaw)), None)
     if law is None:

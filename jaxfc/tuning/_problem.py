@@ -33,7 +33,7 @@ from ._objective import (
     margin_penalty,
     stability_penalty,
 )
-from ._parameters import TUNABLES, ParameterSpace, projection_load
+from ._parameters import ParameterSpace, projection_load
 
 # Forward mode carries one tangent per tunable along the flight; reverse mode pays for a
 # recomputed forward pass and the adjoint whatever their number. Up to this many
@@ -122,6 +122,11 @@ class TuningProblem:
     block: int | None = None
 
     def __post_init__(self):
+        if self.space.kind != self.objective.kind:
+            raise ValueError(
+                f"the tunables are the {self.space.kind} loop's, the objective the "
+                f"{self.objective.kind} loop's"
+            )
         self.case_evaluations = 0
         self.traces = 0
         n = self.space.size(self.loop)
@@ -190,7 +195,7 @@ class TuningProblem:
         tuned = self.space.apply(loop, z)
         result = self.objective.simulate(
             tuned,
-            lambda lp, v: apply_quantities(names, lp, v),
+            lambda lp, v: apply_quantities(names, lp, v, self.space.kind),
             values,
             keys,
             self.t_final,
@@ -305,8 +310,9 @@ class TuningProblem:
         """The leaves of ``loop`` that :meth:`ParameterSpace.apply` sets: the tunables and,
         for a reference-model tunable, the re-matched initial gains."""
         space = self.space
-        leaves = [TUNABLES[n].get(loop) for n in space.names]
-        if any(TUNABLES[n].reference for n in space.names):
+        table = space.table
+        leaves = [table[n].get(loop) for n in space.names]
+        if any(table[n].reference for n in space.names):
             leaves.append(loop.controller.initial_gains)
         return leaves
 
@@ -336,7 +342,8 @@ class TuningProblem:
         params, case_keys, size, n, tuned = self._population_batch(zs, loop, values, keys)
 
         def build(lp, p):
-            return apply_quantities(names, eqx.tree_at(self._set_leaves, lp, p["leaves"]), p["v"])
+            tuned = eqx.tree_at(self._set_leaves, lp, p["leaves"])
+            return apply_quantities(names, tuned, p["v"], self.space.kind)
 
         result = self.objective.simulate(
             loop,

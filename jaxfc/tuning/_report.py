@@ -9,8 +9,6 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from ._parameters import TUNABLES
-
 # Reported for every tuning, weighted or not: tracking and saturation.
 KEY_TERMS = ("iae", "time_on_rate_limit", "time_on_position_limit", "rate_limit_excess")
 
@@ -160,8 +158,13 @@ def write_tuning_report(folder: Path, info: dict, rows: list[dict]) -> Path:
         )
         + ".",
         "",
-        "Objectives are re-scored with the exact metrics (the gradient used the smooth "
-        "surrogates of the time-on-limit metrics).",
+        (
+            "Objectives are re-scored with the exact metrics (the gradient used the smooth "
+            "surrogates of the time-on-limit metrics)."
+            if info.get("surrogates", True)
+            else "Objectives are the loop's exact metrics (no surrogates: the time-on-limit "
+            "terms are not used by the gradient)."
+        ),
         "",
         "| | train before | train after | validation before | validation after |",
         "|---|---|---|---|---|",
@@ -173,16 +176,17 @@ def write_tuning_report(folder: Path, info: dict, rows: list[dict]) -> Path:
         return f"| {label} | " + " | ".join(cells) + " |"
 
     lines.append(row("objective", lambda s: s["objective"]))
-    for k in dict.fromkeys([*weights, *KEY_TERMS]):
+    for k in dict.fromkeys([*weights, *info.get("key_terms", KEY_TERMS)]):
         lines.append(row(f"mean {k} ({units[k]})", lambda s, k=k: s["terms"][k]))
     lines.append(row("diverged (fraction)", lambda s: s["diverged_fraction"]))
     if "margins" in t["objective"]:
         lines.append(row("margin penalty", lambda s: s["margin_penalty"], ("train",)) + " | |")
     lines += ["", "| tunable | start | tuned | meaning |", "|---|---|---|---|"]
+    section = info.get("config_section", "controller")
     for name, meaning in info["tunables"].items():
-        key = TUNABLES[name].config_key
+        key = info["config_keys"][name]
         start, tuned = _fmt(info["start"][key]), _fmt(info["tuned"][key])
-        lines.append(f"| controller.{key} | {start} | {tuned} | {meaning} |")
+        lines.append(f"| {section}.{key} | {start} | {tuned} | {meaning} |")
     g = info["gradient"]
     lines += [
         "",

@@ -50,11 +50,11 @@ from jax.flatten_util import ravel_pytree
 from tqdm import tqdm
 
 from .. import config as C
-from ..config._build import build_closed_loop
 from ..studies import _study_config as S
 from ..studies._runner import atomic_folder, package_versions
 from ._config import TuneConfig, load_tuning
-from ._objective import MARGIN_KEYS, TERMS, MarginRequirement, Objective, StabilityGuard
+from ._kinds import PITCH_TUNING, project_vehicle, tuning_kind_of
+from ._objective import MARGIN_KEYS, MarginRequirement, Objective, StabilityGuard
 from ._optimise import (
     Acceptance,
     cmaes,
@@ -65,24 +65,28 @@ from ._optimise import (
     random_search,
     spread_starts,
 )
-from ._parameters import TUNABLES, Bounds, ParameterSpace
+from ._parameters import Bounds, ParameterSpace
 from ._problem import TuningProblem, dispersed_cases
 
 
-def build_problem(cfg: TuneConfig, base: C.RunConfig, study: S.StudyConfig):
-    """``(problem, validation cases)`` of a validated tuning config."""
-    loop = build_closed_loop(base)
+def build_problem(cfg: TuneConfig, base, study: S.StudyConfig):
+    """``(problem, validation cases)`` of a validated tuning config; ``base`` a run or a
+    landing config (:func:`load_tuning`)."""
+    kind = tuning_kind_of(base)
+    loop = kind.build(cfg, base)
     names = tuple(cfg.tunables)
     bounds = []
     for n in names:
-        b, scale = cfg.tunables[n], TUNABLES[n].scale
+        b, scale = cfg.tunables[n], kind.tunables[n].scale
         bounds.append(
             Bounds(
                 None if b.lower is None else b.lower * scale,
                 None if b.upper is None else b.upper * scale,
             )
         )
-    space = ParameterSpace(names, tuple(bounds), base.controller.design_time_s)
+    space = ParameterSpace(
+        names, tuple(bounds), kind.design_time(base), kind.name, kind.tied(cfg, base)
+    )
     o = cfg.objective
     margins = None
     if o.margins is not None:
@@ -107,18 +111,19 @@ def build_problem(cfg: TuneConfig, base: C.RunConfig, study: S.StudyConfig):
         margins,
         o.smoothing_band,
         guard,
+        kind.name,
     )
-    spec = S.build_spec(study) if study.dispersions else None
+    spec = S.build_spec(study, kind.name) if study.dispersions else None
     train = dispersed_cases(spec, cfg.train.seed, cfg.train.cases)
     validation = dispersed_cases(spec, cfg.validation.seed, cfg.validation.cases)
-    run = base.run
+    t_final, dt, solver = kind.horizon(base)
     opt = cfg.optimizer
     if opt.block_frames is not None:
-        frames = round(run.t_final_s / loop.sample_period)
+        frames = round(t_final / loop.sample_period)
         if frames % opt.block_frames:
             raise C.ConfigError(
                 f"optimizer.block_frames = {opt.block_frames}: must divide the flight's "
-                f"{frames} autopilot frames (run.t_final_s = {run.t_final_s} s at "
+                f"{frames} autopilot frames (t_final = {t_final} s at "
                 f"{loop.sample_period} s)"
             )
     problem = TuningProblem(
@@ -126,9 +131,9 @@ def build_problem(cfg: TuneConfig, base: C.RunConfig, study: S.StudyConfig):
         space,
         objective,
         train,
-        run.t_final_s,
-        run.dt_s,
-        run.solver,
+        t_final,
+        dt,
+        solver,
         gradient=opt.gradient,
         block=opt.block_frames,
     )
@@ -136,20 +141,17 @@ def build_problem(cfg: TuneConfig, base: C.RunConfig, study: S.StudyConfig):
 
 
 def _portable(d: dict) -> dict:
-    """A config dict whose vehicle file is named as the project names it (no machine path)."""
-    f = Path(d["vehicle"]["file"])
-    if f.parent.resolve() == (C.PROJECT_CONFIGS / "vehicles").resolve():
-        d["vehicle"]["file"] = f.stem
+    """A run config dict whose vehicle file is named as the project names it (no machine
+    path); a landing config: :meth:`TuningKind.portable`."""
+    d["vehicle"]["file"] = project_vehicle(d["vehicle"]["file"])
     return d
 
 
-def tuned_config(base: C.RunConfig, space: ParameterSpace, z, name: str) -> C.RunConfig:
-    """The base run config with the tuned numbers in its controller section, validated."""
-    d = base.to_dict()
-    d["controller"].update(space.config_values(z))
-    d["run"]["name"] = name
-    d["run"]["save_history"] = True
-    return C.parse_config(d, source=f"tuned {name}")
+def tuned_config(base, space: ParameterSpace, z, name: str, controller: str | None = None):
+    """The base config with the tuned numbers, validated: a run config with them in its
+    ``[controller]`` section, or a landing config with them in ``[controllers.<law>]`` of
+    the update law ``controller`` (``tuning.controller``)."""
+    return tuning_kind_of(base).tuned_config(base, space, z, name, controller)
 
 
 def _summary(e: dict) -> dict:
@@ -353,12 +355,16 @@ def run_tuning(path, out_root="tuning", overrides=None, progress: bool = True) -
         }
     timings["total_s"] = time.perf_counter() - t_start
 
-    tuned = tuned_config(base, space, z_best, f"{cfg.tuning.name}-tuned")
+    kind = tuning_kind_of(base)
+    tuned = tuned_config(base, space, z_best, f"{cfg.tuning.name}-tuned", cfg.tuning.controller)
     info = {
         "hash": hashlib.sha256(json.dumps(cfg.to_dict(), sort_keys=True).encode()).hexdigest()[:16],
         "tuning": cfg.to_dict(),
-        "base_config_hash": C.config_hash(base),
-        "tunables": {n: TUNABLES[n].description for n in space.names},
+        "loop_kind": kind.name,
+        "base_config_hash": kind.loop.base_hash(base),
+        "tunables": {n: space.table[n].description for n in space.names},
+        "config_section": kind.section(cfg),
+        "config_keys": {n: space.table[n].config_key for n in space.names},
         "start": space.config_values(z0),
         "tuned": space.config_values(z_best),
         "train_cases": problem.train.size,
@@ -380,7 +386,9 @@ def run_tuning(path, out_root="tuning", overrides=None, progress: bool = True) -
         "compiles": problem.traces,
         "timings": timings,
         "margin_columns": list(MARGIN_KEYS),
-        "term_units": {k: TERMS[k] for k in TERMS},
+        "term_units": dict(kind.terms.units),
+        "key_terms": [k for k in kind.key_terms if k in kind.terms.units],
+        "surrogates": bool(kind.terms.smooth),
         "versions": package_versions(),
     }
     return _write_folder(
@@ -395,9 +403,10 @@ def run_tuning(path, out_root="tuning", overrides=None, progress: bool = True) -
     )
 
 
-def _study_toml(cfg: TuneConfig, study: S.StudyConfig) -> dict:
+def _study_toml(cfg: TuneConfig, study: S.StudyConfig, kind=PITCH_TUNING) -> dict:
     d = study.to_dict()
     d["study"] = {
+        **kind.study_section(cfg),
         "name": f"{cfg.tuning.name}-tuned-validation",
         "base": "tuned.toml",
         "cases": cfg.validation.cases,
@@ -412,8 +421,9 @@ def _write_folder(out_root, cfg, base, study, tuned, info, rows, report) -> Path
     out_root.mkdir(parents=True, exist_ok=True)
     final = out_root / cfg.tuning.name
     with atomic_folder(final) as tmp:
-        (tmp / "tuned.toml").write_text(tomli_w.dumps(_portable(tuned.to_dict())))
-        (tmp / "study.toml").write_text(tomli_w.dumps(_study_toml(cfg, study)))
+        kind = tuning_kind_of(base)
+        (tmp / "tuned.toml").write_text(tomli_w.dumps(kind.portable(tuned)))
+        (tmp / "study.toml").write_text(tomli_w.dumps(_study_toml(cfg, study, kind)))
         (tmp / "tuning.json").write_text(json.dumps(info, indent=2))
         _write_csv(rows, tmp / "history.csv")
         if info["baseline"] is not None:
