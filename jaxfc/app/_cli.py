@@ -12,8 +12,9 @@
   study with full time histories and figures.
 * ``jaxfc report STUDY_FOLDER``: (re)write the study report.
 * ``jaxfc tune [CONFIG] [key=value ...]``: tune an autopilot's hyperparameters by
-  gradients through the closed loop -> a tuning folder with the tuned run config and its
-  report (see :mod:`jaxfc.tuning`). Without CONFIG, the small default tuning
+  gradients through the closed loop -> a tuning folder with the tuned config (a run
+  config, or a landing config for a landing base) and its report (see
+  :mod:`jaxfc.tuning`). Without CONFIG, the small default tuning
   (``configs/tuning/quick_rigid.toml``).
 
 The defaults, the vehicle files and every file under ``configs/`` ship with the package
