@@ -226,3 +226,20 @@ def test_a_case_is_bit_for_bit_reproducible(step_run):
     again = run_cases(cfg, [build_landing(cfg, "quadratic", gusts=False)])
     for k in ("alpha", "phi", "surfaces", "gains_lateral"):
         assert np.array_equal(np.asarray(result.history[k]), np.asarray(again.history[k]))
+
+
+def test_a_float32_flight_after_a_float64_one_traces_and_stays_float32(cfg):
+    """A float64 landing flight (a float64 gradient check) leaves nothing behind that a
+    later float32 flight of the same loop picks up."""
+    import jax
+
+    with jax.enable_x64(True):
+        wide = run_cases(cfg, [build_landing(cfg, "quadratic", "nominal")] * 2, 0.05)
+    narrow = run_cases(cfg, [build_landing(cfg, "quadratic", "nominal")] * 2, 0.05)
+    assert wide.metrics["tracking_iae"].dtype == np.float64
+    assert narrow.metrics["tracking_iae"].dtype == np.float32
+    np.testing.assert_allclose(
+        np.asarray(narrow.metrics["tracking_iae"]),
+        np.asarray(wide.metrics["tracking_iae"]),
+        rtol=1e-4,
+    )

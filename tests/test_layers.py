@@ -66,7 +66,9 @@ def test_no_private_name_crosses_modules():
         f"{path.relative_to(PACKAGE)}:{line}: {'.'.join(target)}.{name}"
         for path, line, parts, target, names in _imports()
         for name in names
-        if name.startswith("_") and not name.startswith("__") and target != parts
+        if name.startswith("_")
+        and not name.startswith("__")
+        and target != parts
         # a private module imported as a whole is a module of the layer, not a name
         and not (PACKAGE.joinpath(*target[1:], f"{name}.py")).is_file()
     ]

@@ -12,8 +12,9 @@
   study with full time histories and figures.
 * ``jaxfc report STUDY_FOLDER``: (re)write the study report.
 * ``jaxfc tune [CONFIG] [key=value ...]``: tune an autopilot's hyperparameters by
-  gradients through the closed loop -> a tuning folder with the tuned run config and its
-  report (see :mod:`jaxfc.tuning`). Without CONFIG, the small default tuning
+  gradients through the closed loop -> a tuning folder with the tuned config (a run
+  config, or a landing config for a landing base) and its report (see
+  :mod:`jaxfc.tuning`). Without CONFIG, the small default tuning
   (``configs/tuning/quick_rigid.toml``).
 
 The defaults, the vehicle files and every file under ``configs/`` ship with the package
@@ -84,9 +85,9 @@ def _use_cpu_cores(requested: int | None) -> None:
 
 
 def _cmd_mc(args) -> int:
-    from ..vehicles import PROJECT_CONFIGS
     from ..studies._montecarlo import run_study
     from ..studies._report import write_report
+    from ..vehicles import PROJECT_CONFIGS
 
     path = Path(args.study) if args.study else PROJECT_CONFIGS.joinpath(*DEFAULT_STUDY)
     _use_cpu_cores(args.devices)
@@ -114,8 +115,8 @@ def _cmd_report(args) -> int:
 
 
 def _cmd_tune(args) -> int:
-    from ..vehicles import PROJECT_CONFIGS
     from ..tuning._run import run_tuning
+    from ..vehicles import PROJECT_CONFIGS
 
     path = Path(args.config) if args.config else PROJECT_CONFIGS.joinpath(*DEFAULT_TUNING)
     folder = run_tuning(path, args.out, args.overrides, progress=not args.no_progress)

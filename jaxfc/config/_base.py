@@ -19,7 +19,6 @@ from ..sim._schedule import check_table
 from ..sim._simulate import frame_counts
 from ..vehicles._files import find_vehicle_file
 
-
 # Explicit Heun is stable for |lambda dt| < 2; for accuracy on the actuator's poles we
 # require omega_n dt <= this bound.
 MAX_ACTUATOR_OMEGA_DT = 0.2

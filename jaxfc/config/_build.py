@@ -35,15 +35,17 @@ from ._laws import UPDATE_LAWS
 _f = functools.partial(jnp.asarray, dtype=float)
 
 
-def load_vehicle_cached(path: str) -> LaunchVehicle:
-    """Load (once per process and precision) a vehicle file: a vehicle loaded for a
-    float32 run is not reused inside ``jax.enable_x64`` (``run.precision = "float64"``)."""
-    return _load_vehicle(path, jax.dtypes.canonicalize_dtype(np.float64) == np.float64)
+def load_vehicle_cached(path: str, loader=load_launch_vehicle):
+    """Load (once per process and precision) a vehicle file with ``loader`` (the launch
+    vehicle's by default, :func:`jaxfc.vehicles.load_reentry_vehicle` for the HL-20): a
+    vehicle loaded for a float32 run is not reused inside ``jax.enable_x64``
+    (``run.precision = "float64"``, a float64 gradient check), whose arrays are float64."""
+    return _load_vehicle(path, jax.dtypes.canonicalize_dtype(np.float64) == np.float64, loader)
 
 
 @functools.lru_cache(maxsize=16)
-def _load_vehicle(path: str, x64: bool) -> LaunchVehicle:
-    return load_launch_vehicle(path)
+def _load_vehicle(path: str, x64: bool, loader):
+    return loader(path)
 
 
 load_vehicle_cached.cache_clear = _load_vehicle.cache_clear

@@ -3,7 +3,6 @@ builds: sections, rules, loader, and :func:`build_landing`."""
 
 from __future__ import annotations
 
-import functools
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -45,6 +44,7 @@ from ._base import (
     resolve_vehicle_path,
     validate,
 )
+from ._build import load_vehicle_cached
 
 DEG = np.pi / 180.0
 
@@ -398,9 +398,8 @@ def build_landing(
     )
 
 
-@functools.lru_cache(maxsize=4)
 def _vehicle(path: str) -> ReentryVehicle:
-    return load_reentry_vehicle(path)
+    return load_vehicle_cached(path, load_reentry_vehicle)
 
 
 def _command(table: _Table) -> TabulatedCommand:
