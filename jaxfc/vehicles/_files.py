@@ -48,3 +48,18 @@ def find_vehicle_file(name: str | Path, relative_to: Path | None = None) -> Path
         + ", ".join(str(c.parent.name + "/" + c.name) for c in candidates)
         + ")"
     )
+
+
+def vehicle_file(path: str | Path) -> Path:
+    """``path`` if it is a file, else :func:`find_vehicle_file` of it (a shipped name).
+
+    Raises:
+        FileNotFoundError: neither, naming the places looked in.
+    """
+    path = Path(path)
+    if path.is_file():
+        return path
+    try:
+        return find_vehicle_file(path)
+    except FileNotFoundError as err:
+        raise FileNotFoundError(f"vehicle file not found: {path}: {err}") from None

@@ -79,7 +79,7 @@ import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
 from ..sim._schedule import check_table
-from ._files import find_vehicle_file
+from ._files import vehicle_file
 
 Scalar = Float[Array, ""]
 
@@ -736,12 +736,7 @@ def load_reentry_vehicle(path: str | Path) -> ReentryVehicle:
             or has the wrong shape; the inertia tensor is not physical. The message names
             the file, the field, the value and the rule.
     """
-    path = Path(path)
-    if not path.is_file():
-        try:
-            path = find_vehicle_file(path)
-        except FileNotFoundError as err:
-            raise FileNotFoundError(f"vehicle file not found: {path}: {err}") from None
+    path = vehicle_file(path)
     try:
         with path.open("rb") as f:
             data = tomllib.load(f)

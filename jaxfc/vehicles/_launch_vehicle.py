@@ -40,7 +40,7 @@ from jaxtyping import Array, ArrayLike, Float
 
 from ..components._atmosphere import StandardAtmosphere
 from ..sim._schedule import Schedule, check_table
-from ._files import find_vehicle_file
+from ._files import vehicle_file
 
 Scalar = Float[Array, ""]
 
@@ -642,12 +642,7 @@ def load_launch_vehicle(path: str | Path) -> LaunchVehicle:
             frequency and generalised mass, ...) is not positive, or a damping ratio is
             outside [0, 1).
     """
-    path = Path(path)
-    if not path.is_file():
-        try:
-            path = find_vehicle_file(path)
-        except FileNotFoundError as err:
-            raise FileNotFoundError(f"vehicle file not found: {path}: {err}") from None
+    path = vehicle_file(path)
     with path.open("rb") as f:
         data = tomllib.load(f)
     kind = data.get("vehicle", {}).get("kind")
