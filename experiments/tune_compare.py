@@ -74,8 +74,9 @@ from jaxfc.tuning import (  # noqa: E402
     optimise,
     random_search,
     tuned_config,
+    tuning_kind_of,
+    validation_study,
 )
-from jaxfc.tuning._run import _portable, _study_toml  # noqa: E402
 
 PROBLEMS = {
     "a": "flexible_adaptive_pd.toml",
@@ -376,8 +377,10 @@ def write(result: dict, out: Path) -> Path:
     for method, r in result["methods"].items():
         name = f"{cfg.tuning.name}-{method}"
         tuned = tuned_config(base, space, _final(r["points"])["z"], name)
-        (folder / f"tuned_{method}.toml").write_text(tomli_w.dumps(_portable(tuned.to_dict())))
-        s = _study_toml(cfg, study)
+        (folder / f"tuned_{method}.toml").write_text(
+            tomli_w.dumps(tuning_kind_of(tuned).portable(tuned))
+        )
+        s = validation_study(cfg, study)
         s["study"]["name"] = f"{name}-validation"
         s["study"]["base"] = f"tuned_{method}.toml"
         (folder / f"study_{method}.toml").write_text(tomli_w.dumps(s))

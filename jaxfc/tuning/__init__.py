@@ -84,6 +84,7 @@ from ._config import TuningSection as TuningSection
 from ._run import build_problem as build_problem
 from ._run import run_tuning as run_tuning
 from ._run import tuned_config as tuned_config
+from ._run import validation_study as validation_study
 from ._report import baseline_figure as baseline_figure
 from ._report import evaluations_to_reach as evaluations_to_reach
 from ._report import KEY_TERMS as KEY_TERMS

@@ -92,8 +92,22 @@ class TuningKind(abc.ABC):
         tune, the tuning's horizon (``tuning.t_final_s``) and ``overrides`` applied."""
 
     @abc.abstractmethod
+    def starts(self, cfg, base, source: str) -> dict[str, tuple[str, np.ndarray]]:
+        """Per tunable, ``(its config key, its starting value in config units)`` in the
+        base config (a :class:`ConfigError` where the controller has no such number)."""
+
     def check(self, cfg, base, source: str) -> None:
-        """Rules against the base config: the tunables' starts, the objective's needs."""
+        """Rules against the base config: each start strictly inside its bounds and
+        positive, and CMA-ES given at least two numbers."""
+        size = 0
+        for name, (key, start) in self.starts(cfg, base, source).items():
+            size += start.size
+            _starts_inside(source, name, key, start, cfg.tunables[name])
+        if cfg.baseline.method == "cmaes" and size < 2:
+            raise ConfigError(
+                f"{source}: baseline.method = 'cmaes': CMA-ES needs at least 2 tuned numbers; "
+                f"the tunables {list(cfg.tunables)} have {size}"
+            )
 
     @abc.abstractmethod
     def build(self, cfg, base):
@@ -181,7 +195,7 @@ class PitchTuning(TuningKind):
         d = apply_overrides(d, overrides)
         return parse_config(d, source=f"{path.name} (base {base_path.name})")
 
-    def check(self, cfg, base, source):
+    def starts(self, cfg, base, source):
         from ..config._build import build_closed_loop
 
         c = base.controller
@@ -192,8 +206,8 @@ class PitchTuning(TuningKind):
                 "controller"
             )
         loop = build_closed_loop(base)
-        size = 0
-        for name, b in cfg.tunables.items():
+        out = {}
+        for name in cfg.tunables:
             t = self.tunables[name]
             try:
                 value = np.asarray(t.get(loop))
@@ -202,14 +216,11 @@ class PitchTuning(TuningKind):
                     f"{source}: tunables.{name}: the controller ({c.kind}, law {c.law!r}) has "
                     f"no {t.description}; it needs controller.{t.config_key}"
                 ) from None
-            start = value / t.scale
-            size += start.size
-            _starts_inside(source, name, f"controller.{t.config_key}", start, b)
-        if cfg.baseline.method == "cmaes" and size < 2:
-            raise ConfigError(
-                f"{source}: baseline.method = 'cmaes': CMA-ES needs at least 2 tuned numbers; "
-                f"the tunables {list(cfg.tunables)} have {size}"
-            )
+            out[name] = (f"controller.{t.config_key}", value / t.scale)
+        return out
+
+    def check(self, cfg, base, source):
+        super().check(cfg, base, source)
         for key in ("margins", "stability_guard"):
             m = getattr(cfg.objective, key)
             if m is None:
@@ -335,19 +346,15 @@ class LandingTuning(TuningKind):
     def _law(self, cfg, base):
         return getattr(base.controllers, cfg.tuning.controller)
 
-    def check(self, cfg, base, source):
-        law = self._law(cfg, base)
-        size = 0
-        for name, b in cfg.tunables.items():
-            key = self.tunables[name].config_key
-            start = np.asarray(getattr(law, key), dtype=float)
-            size += start.size
-            _starts_inside(source, name, f"controllers.{cfg.tuning.controller}.{key}", start, b)
-        if cfg.baseline.method == "cmaes" and size < 2:
-            raise ConfigError(
-                f"{source}: baseline.method = 'cmaes': CMA-ES needs at least 2 tuned numbers; "
-                f"the tunables {list(cfg.tunables)} have {size}"
+    def starts(self, cfg, base, source):
+        law, where = self._law(cfg, base), f"controllers.{cfg.tuning.controller}"
+        return {
+            name: (
+                f"{where}.{self.tunables[name].config_key}",
+                np.asarray(getattr(law, self.tunables[name].config_key), dtype=float),
             )
+            for name in cfg.tunables
+        }
 
     def build(self, cfg, base):
         return build_landing(base, cfg.tuning.controller, LANDING.case)

@@ -53,7 +53,7 @@ from .. import config as C
 from ..studies import _study_config as S
 from ..studies._runner import atomic_folder, package_versions
 from ._config import TuneConfig, load_tuning
-from ._kinds import PITCH_TUNING, project_vehicle, tuning_kind_of
+from ._kinds import PITCH_TUNING, tuning_kind_of
 from ._objective import MARGIN_KEYS, MarginRequirement, Objective, StabilityGuard
 from ._optimise import (
     Acceptance,
@@ -138,13 +138,6 @@ def build_problem(cfg: TuneConfig, base, study: S.StudyConfig):
         block=opt.block_frames,
     )
     return problem, validation
-
-
-def _portable(d: dict) -> dict:
-    """A run config dict whose vehicle file is named as the project names it (no machine
-    path); a landing config: :meth:`TuningKind.portable`."""
-    d["vehicle"]["file"] = project_vehicle(d["vehicle"]["file"])
-    return d
 
 
 def tuned_config(base, space: ParameterSpace, z, name: str, controller: str | None = None):
@@ -403,7 +396,9 @@ def run_tuning(path, out_root="tuning", overrides=None, progress: bool = True) -
     )
 
 
-def _study_toml(cfg: TuneConfig, study: S.StudyConfig, kind=PITCH_TUNING) -> dict:
+def validation_study(cfg: TuneConfig, study: S.StudyConfig, kind=PITCH_TUNING) -> dict:
+    """The ``study.toml`` of a tuning folder: the tuned config (``tuned.toml``) flown on
+    the tuning's validation cases, as a Monte Carlo study."""
     d = study.to_dict()
     d["study"] = {
         **kind.study_section(cfg),
@@ -423,7 +418,7 @@ def _write_folder(out_root, cfg, base, study, tuned, info, rows, report) -> Path
     with atomic_folder(final) as tmp:
         kind = tuning_kind_of(base)
         (tmp / "tuned.toml").write_text(tomli_w.dumps(kind.portable(tuned)))
-        (tmp / "study.toml").write_text(tomli_w.dumps(_study_toml(cfg, study, kind)))
+        (tmp / "study.toml").write_text(tomli_w.dumps(validation_study(cfg, study, kind)))
         (tmp / "tuning.json").write_text(json.dumps(info, indent=2))
         _write_csv(rows, tmp / "history.csv")
         if info["baseline"] is not None:
