@@ -18,7 +18,7 @@ from ..analysis._trim import lateral_directional_model, short_period_model, trim
 from ..components._actuators import SecondOrderActuator
 from ..components._commands import TabulatedCommand
 from ..controllers._rlv_mrac import RLVAdaptiveAutopilot, channel_poles
-from ..loops._landing import ACTUATED_INDICES, GustTrain, LandingLoop
+from ..loops._landing import ACTUATED, GustTrain, LandingLoop
 from ..plants._rlv import RLVPlant
 from ..sim._linalg import solve_lyapunov
 from ..sim._schedule import Schedule
@@ -359,7 +359,7 @@ def build_landing(
     )
     vehicle = perturbed_vehicle(nominal, cfg.case(case).perturbation)
     a = cfg.actuator
-    limits = np.abs(np.asarray(nominal.surface_limits)[ACTUATED_INDICES]).min(axis=1)
+    limits = np.abs(np.asarray(nominal.surface_limits)[ACTUATED]).min(axis=1)
     actuators = SecondOrderActuator(
         natural_frequency=jnp.full(3, a.natural_frequency_rad_s),
         damping=jnp.full(3, a.damping),

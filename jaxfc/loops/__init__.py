@@ -12,7 +12,7 @@ from ._pitch_metrics import INTEGRAL_METRICS as INTEGRAL_METRICS
 from ._pitch_metrics import PEAK_METRICS as PEAK_METRICS
 from ._pitch_metrics import to_report_units as to_report_units
 from ._pitch_metrics import UNITS as UNITS
-from ._landing import ACTUATED_INDICES as ACTUATED_INDICES
+from ._landing import ACTUATED as ACTUATED
 from ._landing import ACTUATED_SURFACES as ACTUATED_SURFACES
 from ._landing import GustTrain as GustTrain
 from ._landing import LANDING_METRICS as LANDING_METRICS

@@ -74,11 +74,10 @@ DEG = np.pi / 180.0
 
 ACTUATED_SURFACES = ("left_wing_flap", "right_wing_flap", "rudder")
 """The surfaces the autopilot moves (``jaxfc.vehicles.SURFACES`` indices 0, 1, 2)."""
-ACTUATED_INDICES = np.array([0, 1, 2])
-# The same surfaces as a slice, for indexing traced arrays: an integer-array index held by
-# the module was converted once, under the precision of the first trace, so a float32
-# flight after a float64 one (a float64 gradient check) failed to trace.
-_ACTUATED = slice(0, 3)
+ACTUATED = slice(0, 3)
+"""The actuated surfaces' places among the vehicle's seven (``jaxfc.vehicles.SURFACES``).
+A slice, not an index array: an integer array held by the module was converted under the
+precision of the first trace, so a float32 flight after a float64 one failed to trace."""
 
 
 # --------------------------------------------------------------------------------------
@@ -226,7 +225,7 @@ class LandingLoop(AbstractSystem):
     def surfaces(self, y) -> Float[Array, " 7"]:
         """All seven surface deflections: actuated ones from the actuators, rad."""
         act = jax.vmap(SecondOrderActuator.deflection)(self.actuators, y["actuator"])
-        return self.mixer.surface_offset.at[_ACTUATED].set(act)
+        return self.mixer.surface_offset.at[ACTUATED].set(act)
 
     def surface_rates(self, y) -> Float[Array, " 3"]:
         return jax.vmap(SecondOrderActuator.rate)(self.actuators, y["actuator"])
@@ -240,14 +239,14 @@ class LandingLoop(AbstractSystem):
         cmd = self.commands(t)
         x_lon, x_lat = self._channels(y, meas)
         demand = self.autopilot.demand(t, y["controller"], x_lon, x_lat, cmd, meas[14])
-        surface_cmd = self.mixer.surfaces(demand)[_ACTUATED]
+        surface_cmd = self.mixer.surfaces(demand)[ACTUATED]
         act_dot = jax.vmap(SecondOrderActuator.derivative)(
             self.actuators, y["actuator"], surface_cmd
         )
         surfaces = self.surfaces(y)
         x_dot = self.plant.derivative(t, x, surfaces_to_effectors(surfaces), self.gusts(t))
         _, alpha, beta = self.plant.air_data(x, self.gusts(t))
-        act = surfaces[_ACTUATED]
+        act = surfaces[ACTUATED]
         on_position, on_rate = jax.tree.map(
             jnp.any, jax.vmap(SecondOrderActuator.on_limits)(self.actuators, y["actuator"])
         )
@@ -279,7 +278,7 @@ class LandingLoop(AbstractSystem):
         err = self.errors(t, y)
         return jnp.stack(
             [
-                jnp.max(jnp.abs(self.surfaces(y)[_ACTUATED])),
+                jnp.max(jnp.abs(self.surfaces(y)[ACTUATED])),
                 jnp.abs(err[0]),
                 jnp.max(jnp.abs(self.surface_rates(y))),
                 jnp.abs(err[1]),
@@ -319,7 +318,7 @@ class LandingLoop(AbstractSystem):
             "airspeed": airspeed,
             "altitude": x[11],
             "dynamic_pressure": 0.5 * self.plant.atmosphere.density(x[11]) * airspeed**2,
-            "surfaces": self.surfaces(y)[_ACTUATED],
+            "surfaces": self.surfaces(y)[ACTUATED],
             "demand": self.demand(t, y, meas),
             "gust_alpha": wind.gust_alpha,
             "gust_beta": wind.gust_beta,
