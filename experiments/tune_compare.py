@@ -3,7 +3,7 @@ wall-time budget on the same problem, machine and compiled simulator.
 
     python experiments/tune_compare.py [--problems a,b,c] [--budget-s 120]
         [--methods gradient,cmaes,nelder_mead,random_search] [--out DIR] [--t-final S]
-        [--train-cases N] [--validation-cases N]
+        [--train-cases N] [--validation-cases N] [--selection-cases N] [--set KEY=VALUE]
 
 Problems (all on the default study's flexible vehicle, command, shears and gust, over its
 dispersions; configs/tuning/):
@@ -29,12 +29,20 @@ Methods, all on the problem's smooth training objective from the same start:
 How it is timed. Every program (gradient, single and population objective, validation) is
 compiled before any method starts, and its compile time recorded; each method's clock
 then runs from its first evaluation until the budget is spent (the evaluation in flight
-finishes). The load average is recorded before and after each method. Each time a method
+finishes). The load average before and after each method and the CPU cores the process
+used during it (its CPU time over its wall time) are recorded. Each time a method
 improves its best training objective, the time, the case evaluations so far and the
-candidate are recorded; afterwards those candidates (at most 12 per method, spread over
-the run, always the last) are scored on the validation cases, exactly (no smoothing):
-the "validation objective" of a method at time t is that of its best training candidate
-at t, so no method selects on validation cases.
+candidate are recorded.
+
+How a method's point is chosen. Afterwards those candidates (at most 12 per method,
+spread over the run, always the last) are scored exactly (no smoothing) on the
+selection cases (``--selection-cases``, 64, drawn with the tuning file's
+``selection.seed``, 300) and on the validation cases. A method's choice at time t is its
+candidate up to t with the least selection objective, as ``jaxfc tune`` chooses with a
+``[selection]`` section; its "validation objective" at t is that of its choice, so no
+method selects on validation cases. The scoring is outside the budgets and the same for
+every method. "Best validation objective on the way" is what choosing on the validation
+cases themselves would keep (for information only).
 
 Writes ``experiments/results/tune_compare/<problem>/``: ``table.md`` / ``table.csv`` (per
 method: best validation objective, wall time and case evaluations to reach it, diverged
@@ -69,10 +77,13 @@ from jaxfc.tuning import (  # noqa: E402
     Acceptance,
     build_problem,
     cmaes,
+    lbfgs,
     load_tuning,
     nelder_mead,
     optimise,
     random_search,
+    selection_cases,
+    thin_points,
     tuned_config,
     tuning_kind_of,
     validation_study,
@@ -93,15 +104,18 @@ MAX_VALIDATED = 12
 COLUMNS = {
     "method": "Method",
     "train_objective": "Best training objective",
+    "chosen_train": "Chosen point's training objective",
+    "chosen_selection": "Its selection objective",
     "final_validation": "Its validation objective",
     "final_diverged": "Its diverged validation cases",
+    "time_to_final_s": "Wall time to it (s)",
+    "cases_to_final": "Case evaluations to it",
     "best_validation": "Best validation objective on the way",
     "best_diverged": "Its diverged cases",
-    "time_to_best_s": "Wall time to it (s)",
-    "cases_to_best": "Case evaluations to it",
     "evaluations": "Objective evaluations in budget",
     "compile_s": "Compile (s)",
     "load_average": "Load (1 min, before/after)",
+    "cpu_cores_used": "CPU cores used",
 }
 
 
@@ -159,7 +173,12 @@ def _run_method(method: str, problem, z0, budget_s: float, cfg) -> _Recorder:
                 return out
 
             o = cfg.optimizer
-            optimise(value_and_grad, z0, 10**9, o.name, o.learning_rate, o.lr_decay, accept=ACCEPT)
+            if o.name == "lbfgs":
+                lbfgs(value_and_grad, z0, 10**9, o.memory_size, o.max_linesearch_steps)
+            else:
+                optimise(
+                    value_and_grad, z0, 10**9, o.name, o.learning_rate, o.lr_decay, accept=ACCEPT
+                )
         elif method == "cmaes":
             size = ravel_pytree(z0)[0].size
             population = 4 + int(np.floor(3 * np.log(size)))
@@ -193,12 +212,9 @@ def _timed(fn) -> float:
     return max(first - (time.perf_counter() - t0), 0.0)
 
 
-def _thin(points: list[dict], keep: int) -> list[dict]:
-    """At most ``keep`` of the improvement points, spread over the run, the last kept."""
-    if len(points) <= keep:
-        return points
-    idx = np.unique(np.round(np.linspace(0, len(points) - 1, keep)).astype(int))
-    return [points[i] for i in idx]
+def _cpu_seconds() -> float:
+    t = os.times()
+    return t.user + t.system
 
 
 def compare(problem_key: str, args) -> dict:
@@ -211,8 +227,11 @@ def compare(problem_key: str, args) -> dict:
         overrides.append(f"train.cases={args.train_cases}")
     if args.t_final:
         overrides.append(f"tuning.t_final_s={args.t_final}")
+    overrides += args.set
+    overrides.append(f"selection.cases={args.selection_cases}")
     cfg, base, study = load_tuning(path, overrides)
     problem, validation = build_problem(cfg, base, study)
+    selection = selection_cases(cfg, base, study, problem)
     flat, unravel = ravel_pytree(problem.space.initial(problem.loop))
     z0 = unravel(flat)  # strongly typed, as every later iterate is
     size = int(flat.size)
@@ -238,8 +257,10 @@ def compare(problem_key: str, args) -> dict:
     results = {}
     for method in args.methods:
         load_before = os.getloadavg()[0]
+        cpu_before = _cpu_seconds()
         rec = _run_method(method, problem, z0, args.budget_s, cfg)
         seconds = rec.elapsed()
+        cpu = (_cpu_seconds() - cpu_before) / seconds
         load_after = os.getloadavg()[0]
         print(
             f"  {method}: {rec.evaluations} evaluations in {seconds:.0f} s, "
@@ -247,13 +268,16 @@ def compare(problem_key: str, args) -> dict:
             file=sys.stderr,
         )
         validated = []
-        for p in _thin(rec.points, MAX_VALIDATED):
+        for i in thin_points(range(len(rec.points)), MAX_VALIDATED):
+            p = rec.points[i]
             e = problem.evaluate(p["z"], validation, chunk=validation.size)
+            chosen = problem.evaluate(p["z"], selection, chunk=selection.size)
             validated.append(
                 {
                     "t": p["t"],
                     "cases": p["cases"],
                     "train": p["train"],
+                    "selection": chosen["exact"],
                     "validation": e["exact"],
                     "diverged": int(round(e["diverged"] * validation.size)),
                     "z": p["z"],
@@ -266,6 +290,7 @@ def compare(problem_key: str, args) -> dict:
             "seconds": seconds,
             "compile_s": compile_s[programs[method]],
             "load_average": [load_before, load_after],
+            "cpu_cores_used": cpu,
         }
     return {
         "problem": problem_key,
@@ -274,6 +299,8 @@ def compare(problem_key: str, args) -> dict:
         "gradient_mode": problem.gradient_mode,
         "train_cases": problem.train.size,
         "validation_cases": validation.size,
+        "selection_cases": selection.size,
+        "selection_seed": cfg.selection.seed,
         "budget_s": args.budget_s,
         "compile_s": compile_s,
         "start": {
@@ -285,8 +312,20 @@ def compare(problem_key: str, args) -> dict:
     }
 
 
+def _choices(points: list[dict]) -> list[dict]:
+    """The method's choice after each validated point: of the points so far, the one with
+    the least selection objective (the earliest of equals), as ``jaxfc tune`` selects."""
+    out, best = [], None
+    for p in points:
+        if best is None or p["selection"] < best["selection"]:
+            best = p
+        out.append(best)
+    return out
+
+
 def _final(points: list[dict]) -> dict:
-    return points[-1]  # the last improvement on training is the method's final choice
+    """The method's final choice: its point with the least selection objective."""
+    return _choices(points)[-1]
 
 
 def _best_seen(points: list[dict]) -> dict:
@@ -296,8 +335,12 @@ def _best_seen(points: list[dict]) -> dict:
 
 
 def _time_to(points: list[dict], target: float):
-    """First validated point whose validation objective is <= ``target`` (or None)."""
-    return next((p for p in points if p["validation"] <= target * (1 + 1e-9)), None)
+    """``(time, case evaluations)`` at which the method's choice first has a validation
+    objective <= ``target`` (or None)."""
+    for p, c in zip(points, _choices(points), strict=True):
+        if c["validation"] <= target * (1 + 1e-9):
+            return {"t": p["t"], "cases": p["cases"]}
+    return None
 
 
 def summarise(result: dict) -> tuple[list[dict], dict]:
@@ -309,16 +352,19 @@ def summarise(result: dict) -> tuple[list[dict], dict]:
         rows.append(
             {
                 "method": method.replace("_", "-"),
-                "train_objective": final["train"],
+                "train_objective": r["points"][-1]["train"],
+                "chosen_train": final["train"],
+                "chosen_selection": final["selection"],
                 "final_validation": final["validation"],
                 "final_diverged": final["diverged"],
+                "time_to_final_s": final["t"],
+                "cases_to_final": final["cases"],
                 "best_validation": best["validation"],
                 "best_diverged": best["diverged"],
-                "time_to_best_s": best["t"],
-                "cases_to_best": best["cases"],
                 "evaluations": r["evaluations"],
                 "compile_s": r["compile_s"],
                 "load_average": "/".join(f"{x:.1f}" for x in r["load_average"]),
+                "cpu_cores_used": r.get("cpu_cores_used", float("nan")),
             }
         )
     verdict = {}
@@ -326,10 +372,10 @@ def summarise(result: dict) -> tuple[list[dict], dict]:
         return rows, verdict
     grad = methods["gradient"]["points"]
     for other in [m for m in methods if m != "gradient"]:
-        target = _best_seen(methods[other]["points"])
+        target = _final(methods[other]["points"])
         reach = _time_to(grad, target["validation"])
         verdict[other] = {
-            "best_validation": target["validation"],
+            "its_validation": target["validation"],
             "its_time_s": target["t"],
             "gradient_time_to_it_s": None if reach is None else reach["t"],
             "time_ratio_gradient_to_it": (
@@ -350,7 +396,7 @@ def _figures(result: dict, folder: Path) -> None:
         ax = fig.add_subplot()
         for method, r in result["methods"].items():
             xs = [max(p[axis], 1e-3) for p in r["points"]]
-            ys = [p["validation"] for p in r["points"]]
+            ys = [c["validation"] for c in _choices(r["points"])]
             end = max(xs[-1], result["budget_s"]) if axis == "t" else r["case_evaluations"]
             ax.step(xs + [end], ys + ys[-1:], where="post", label=method.replace("_", "-"))
         ax.axhline(result["start"]["validation"], color="0.6", lw=0.8, ls="--", label="start")
@@ -400,12 +446,16 @@ def report(folder: Path) -> dict:
     rows, verdict = summarise(result)
     write_table(rows, COLUMNS, folder / "table.md", folder / "table.csv")
     with open(folder / "trace.csv", "w") as f:
-        f.write("method,t_s,case_evaluations,train_smooth,validation,diverged\n")
+        f.write(
+            "method,t_s,case_evaluations,train_smooth,selection,validation,diverged,"
+            "chosen_validation\n"
+        )
         for method, r in result["methods"].items():
-            for p in r["points"]:
+            for p, c in zip(r["points"], _choices(r["points"]), strict=True):
                 f.write(
                     f"{method},{p['t']:.3f},{p['cases']},{p['train']:.6g},"
-                    f"{p['validation']:.6g},{p['diverged']}\n"
+                    f"{p['selection']:.6g},{p['validation']:.6g},{p['diverged']},"
+                    f"{c['validation']:.6g}\n"
                 )
     _figures(result, folder)
     (folder / "verdict.json").write_text(json.dumps(verdict, indent=2))
@@ -424,6 +474,16 @@ def main() -> None:
     p.add_argument("--t-final", type=float, default=None, help="shorter horizon (s)")
     p.add_argument("--train-cases", type=int, default=None)
     p.add_argument("--validation-cases", type=int, default=256)
+    p.add_argument(
+        "--selection-cases", type=int, default=64, help="held-out cases choosing a method's point"
+    )
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a tuning-config override for every problem (e.g. optimizer.name=lbfgs); repeatable",
+    )
     p.add_argument(
         "--report-only", action="store_true", help="rebuild tables and figures from compare.json"
     )

@@ -72,6 +72,15 @@ SMALL = [
             r"dispersions\.slosh_frequency: needs the flexible plant",
         ),
         (["baseline.method=simplex"], r"baseline\.method = 'simplex'"),
+        (
+            ["selection.cases=8", "selection.seed=10"],
+            r"selection\.seed = 10: must differ from train\.seed \(10\)",
+        ),
+        (
+            ["selection.cases=8", "optimizer.steps=0"],
+            r"selection\.cases = 8: selection chooses among the gradient run's improvement",
+        ),
+        (["selection.candidates=1"], r"selection\.candidates = 1: Input should be greater"),
     ],
 )
 def test_bad_tuning_configs_are_refused_naming_field_value_and_rule(overrides, message):
@@ -87,7 +96,8 @@ def test_cli_reports_a_bad_tuning_config_and_exits_2(capsys):
 @pytest.fixture(scope="module")
 def tuned_folder(tmp_path_factory):
     out = tmp_path_factory.mktemp("tune")
-    assert main(["tune", str(QUICK), *SMALL, "--out", str(out), "--no-progress"]) == 0
+    args = ["tune", str(QUICK), *SMALL, "selection.cases=3", "--out", str(out), "--no-progress"]
+    assert main(args) == 0
     return out / "quick_rigid"
 
 
@@ -112,6 +122,23 @@ def test_tuning_folder_holds_the_tuned_config_report_and_figures(tuned_folder):
     report = (tuned_folder / "report.md").read_text()
     assert "| objective |" in report and "controller.omega_rad_s" in report
     assert "/" not in tomllib.loads((tuned_folder / "tuned.toml").read_text())["vehicle"]["file"]
+
+
+def test_the_tuned_point_is_the_improvement_with_the_least_held_out_objective(tuned_folder):
+    """With ``[selection]``, every improvement point of the run is scored on the held-out
+    cases; the tuned config is the one scoring least there, and the report lists them."""
+    info = json.loads((tuned_folder / "tuning.json").read_text())
+    sel = info["selection"]
+    assert sel["cases"] == 3 and sel["seed"] == 300
+    scores = [c["selection"] for c in sel["candidates"]]
+    assert len(scores) >= 1
+    trains = [c["train"] for c in sel["candidates"]]
+    assert trains == sorted(trains, reverse=True)  # improvements, in order
+    chosen = [c for c in sel["candidates"] if c["chosen"]]
+    assert len(chosen) == 1 and chosen[0]["selection"] == min(scores)
+    assert chosen[0]["step"] == sel["chosen_step"]
+    assert info["tuned"] == chosen[0]["config_values"]
+    assert "Selection on 3 held-out cases (seed 300" in (tuned_folder / "report.md").read_text()
 
 
 def test_a_derivative_free_tuning_writes_its_best_without_a_gradient(tmp_path):

@@ -7,7 +7,16 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxfc.tuning import Acceptance, cmaes, lbfgs, optimise, optimise_starts
+from jaxfc.tuning import (
+    Acceptance,
+    cmaes,
+    improvement_points,
+    lbfgs,
+    optimise,
+    optimise_starts,
+    select_on_held_out,
+    thin_points,
+)
 
 
 def _toy(f):
@@ -159,6 +168,43 @@ def test_multi_start_with_backtracking_keeps_every_start_off_the_cliff():
         assert all(float(e["z"]["x"]) < CLIFF for e in h if e["accepted"])
         assert any(not e["accepted"] for e in h)
     assert float(z["x"]) < CLIFF
+
+
+def test_selection_takes_the_improvement_that_generalises_not_the_last_one():
+    """A run that overfits: its training value keeps falling, the held-out objective falls
+    until step 3 and then rises. Selection returns step 3; rejected and non-finite points
+    are never candidates; the start is one."""
+    train = [10.0, 8.0, 9.5, 6.0, 5.0, float("nan"), 4.0, 3.0]
+    accepted = [True, True, True, True, False, True, True, True]
+    held_out = {0: 11.0, 1: 9.0, 3: 6.5, 6: 8.0, 7: 40.0}
+    history = [
+        {"step": i, "value": v, "accepted": a, "z": {"x": jnp.asarray(float(i))}}
+        for i, (v, a) in enumerate(zip(train, accepted, strict=True))
+    ]
+    assert improvement_points(train, accepted) == [0, 1, 3, 6, 7]
+    scored = []
+
+    def score(z):
+        i = int(z["x"])
+        scored.append(i)
+        return {"exact": held_out[i], "diverged": float(i == 7)}
+
+    chosen, rows = select_on_held_out(history, score, keep=12)
+    assert chosen == 3 and scored == [0, 1, 3, 6, 7]
+    assert [r["chosen"] for r in rows] == [False, False, True, False, False]
+    assert rows[-1]["diverged"] == 1.0 and rows[2]["train"] == 6.0
+
+
+def test_selection_thins_to_its_budget_keeping_the_last_and_prefers_the_earlier_of_equals():
+    assert thin_points(list(range(100)), 5) == [0, 25, 50, 74, 99]
+    assert thin_points([2, 4], 5) == [2, 4]
+    with pytest.raises(ValueError, match="keep = 0"):
+        thin_points([1], 0)
+    history = [{"step": i, "value": 10.0 - i, "accepted": True, "z": i} for i in range(6)]
+    chosen, rows = select_on_held_out(history, lambda z: {"exact": 1.0, "diverged": 0.0}, 3)
+    assert [r["index"] for r in rows] == [0, 2, 5] and chosen == 0
+    with pytest.raises(ValueError, match="no finite accepted point"):
+        select_on_held_out([{"value": float("inf"), "accepted": True, "z": 0}], None)
 
 
 def test_cmaes_finds_a_toy_optimum_within_its_budget_a_generation_per_batch():

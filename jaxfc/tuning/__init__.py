@@ -71,6 +71,9 @@ from ._optimise import optimise as optimise
 from ._optimise import optimise_starts as optimise_starts
 from ._optimise import random_search as random_search
 from ._optimise import spread_starts as spread_starts
+from ._selection import improvement_points as improvement_points
+from ._selection import select_on_held_out as select_on_held_out
+from ._selection import thin_points as thin_points
 from ._config import AcceptSpec as AcceptSpec
 from ._config import BaselineSection as BaselineSection
 from ._config import BoundsSpec as BoundsSpec
@@ -80,12 +83,14 @@ from ._config import MarginSpec as MarginSpec
 from ._config import ObjectiveSection as ObjectiveSection
 from ._config import OptimizerSection as OptimizerSection
 from ._config import parse_tuning as parse_tuning
+from ._config import SelectionSection as SelectionSection
 from ._config import StabilityGuardSpec as StabilityGuardSpec
 from ._config import TuneConfig as TuneConfig
 from ._config import TUNING_SECTIONS as TUNING_SECTIONS
 from ._config import TuningSection as TuningSection
 from ._run import build_problem as build_problem
 from ._run import run_tuning as run_tuning
+from ._run import selection_cases as selection_cases
 from ._run import tuned_config as tuned_config
 from ._run import validation_study as validation_study
 from ._report import baseline_figure as baseline_figure

@@ -34,6 +34,10 @@ rule. Example (``configs/tuning/`` has annotated ones)::
     seed = 200
     cases = 64
 
+    [selection]                 # optional: choose the tuned point among the run's
+    seed = 300                  # improvements by its objective on held-out cases
+    cases = 64                  # (0: the best training point is the tuned one)
+
     [optimizer]
     name = "adam"               # any optax optimiser taking a learning rate, or "lbfgs"
     learning_rate = 0.05
@@ -79,6 +83,7 @@ TUNING_SECTIONS = (
     "validation",
     "optimizer",
     "baseline",
+    "selection",
     "dispersions",
     "correlations",
 )
@@ -133,6 +138,17 @@ class CasesSection(StrictModel):
     cases: CountInt = 32
 
 
+class SelectionSection(StrictModel):
+    """Model selection on held-out cases (:func:`~jaxfc.tuning.select_on_held_out`): the
+    gradient run's improvement points, at most ``candidates`` of them spread over the run,
+    are scored exactly on ``cases`` cases drawn with ``seed`` (neither training nor
+    validation cases), and the best is the tuned point. ``cases = 0``: off."""
+
+    seed: Annotated[int, Field(ge=0)] = 300
+    cases: Annotated[int, Field(ge=0)] = 0
+    candidates: Annotated[int, Field(ge=2)] = 12
+
+
 class AcceptSpec(StrictModel):
     """Backtracking step acceptance (:class:`~jaxfc.tuning.Acceptance`)."""
 
@@ -177,6 +193,7 @@ class TuneConfig(StrictModel):
     objective: ObjectiveSection = ObjectiveSection()
     train: CasesSection = CasesSection(seed=0, cases=32)
     validation: CasesSection = CasesSection(seed=1, cases=64)
+    selection: SelectionSection = SelectionSection()
     optimizer: OptimizerSection = OptimizerSection()
     baseline: BaselineSection = BaselineSection()
     dispersions: dict[str, S.DistSpec] = {}
@@ -228,6 +245,7 @@ def _check(cfg: TuneConfig, source: str, kind: str = "pitch") -> None:
         raise ConfigError(f"{source}: objective.stability_guard.times_s: give at least one time")
     _check_optimizer(cfg, source)
     _check_baseline(cfg, source)
+    _check_selection(cfg, source)
     name = cfg.optimizer.name
     factory = getattr(optax, name, None)
     if factory is None or not callable(factory) or name.startswith("_"):
@@ -238,6 +256,25 @@ def _check(cfg: TuneConfig, source: str, kind: str = "pitch") -> None:
     if cfg.dispersions and cfg.tuning.dispersions_from:
         raise ConfigError(
             f"{source}: tuning.dispersions_from and [dispersions] are both given; use one"
+        )
+
+
+def _check_selection(cfg: TuneConfig, source: str) -> None:
+    sel = cfg.selection
+    if not sel.cases:
+        return
+    for name in ("train", "validation"):
+        if sel.seed == getattr(cfg, name).seed:
+            raise ConfigError(
+                f"{source}: selection.seed = {sel.seed}: must differ from {name}.seed "
+                f"({getattr(cfg, name).seed}); the same seed draws the same cases, and the "
+                "selection cases must be held out"
+            )
+    if cfg.optimizer.steps == 0:
+        raise ConfigError(
+            f"{source}: selection.cases = {sel.cases}: selection chooses among the gradient "
+            "run's improvement points, and optimizer.steps = 0 takes none; set selection.cases "
+            "= 0 or optimizer.steps > 0"
         )
 
 

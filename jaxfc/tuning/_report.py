@@ -211,6 +211,22 @@ def write_tuning_report(folder: Path, info: dict, rows: list[dict]) -> Path:
             f"-> {stab['tuned']['guard']:.3g}).",
             "",
         ]
+    sel = info.get("selection")
+    if sel:
+        lines += [
+            f"Selection on {sel['cases']} held-out cases (seed {sel['seed']}; neither training "
+            f"nor validation cases): step {sel['chosen_step']} is the tuned point.",
+            "",
+            "| step | training objective (smooth) | selection objective | diverged (fraction) |",
+            "|---|---|---|---|",
+        ]
+        for c in sel["candidates"]:
+            mark = " (chosen)" if c["chosen"] else ""
+            lines.append(
+                f"| {c['step']}{mark} | {c['train']:.4g} | {c['selection']:.4g} "
+                f"| {c['diverged']:.3g} |"
+            )
+        lines.append("")
     lines += [
         "![hyperparameter trajectories](figures/trajectories.png)",
         "",

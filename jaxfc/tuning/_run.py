@@ -67,6 +67,7 @@ from ._optimise import (
 )
 from ._parameters import Bounds, ParameterSpace
 from ._problem import TuningProblem, dispersed_cases
+from ._selection import select_on_held_out
 
 
 def build_problem(cfg: TuneConfig, base, study: S.StudyConfig):
@@ -143,6 +144,15 @@ def build_problem(cfg: TuneConfig, base, study: S.StudyConfig):
         block=opt.block_frames,
     )
     return problem, validation
+
+
+def selection_cases(cfg: TuneConfig, base, study: S.StudyConfig, problem: TuningProblem):
+    """The held-out selection cases of ``cfg`` (``[selection]``), drawn as the training
+    and validation cases are, or ``None`` when ``selection.cases = 0``."""
+    if not cfg.selection.cases:
+        return None
+    spec = S.build_spec(study, tuning_kind_of(base).name) if study.dispersions else None
+    return dispersed_cases(spec, cfg.selection.seed, cfg.selection.cases, problem.loop)
 
 
 def tuned_config(base, space: ParameterSpace, z, name: str, controller: str | None = None):
@@ -341,6 +351,26 @@ def run_tuning(path, out_root="tuning", overrides=None, progress: bool = True) -
     timings["gradient_s"] = time.perf_counter() - t0
     gradient_cases = problem.case_evaluations - cases_start
 
+    selection = None
+    held_out = selection_cases(cfg, base, study, problem)
+    if held_out is not None:
+        t0 = time.perf_counter()
+        chosen, rows = select_on_held_out(
+            history, lambda z: problem.evaluate(z, held_out), cfg.selection.candidates
+        )
+        z_best = history[chosen]["z"]
+        selection = {
+            "seed": cfg.selection.seed,
+            "cases": held_out.size,
+            "chosen_step": history[chosen]["step"],
+            "candidates": [
+                {k: v for k, v in r.items() if k != "index"}
+                | {"config_values": space.config_values(history[r["index"]]["z"])}
+                for r in rows
+            ],
+        }
+        timings["selection_s"] = time.perf_counter() - t0
+
     t0 = time.perf_counter()
     after = {"train": problem.evaluate(z_best), "validation": problem.evaluate(z_best, validation)}
     timings["score_end_s"] = time.perf_counter() - t0
@@ -402,6 +432,7 @@ def run_tuning(path, out_root="tuning", overrides=None, progress: bool = True) -
             else None
         ),
         "baseline": baseline,
+        "selection": selection,
         "compiles": problem.traces,
         "timings": timings,
         "margin_columns": list(MARGIN_KEYS),
