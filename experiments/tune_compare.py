@@ -97,6 +97,9 @@ PROBLEMS = {
 # The gradient method's step size per problem (Adam, in the unconstrained parameters):
 # with step acceptance a long first step is safe, and the budget allows tens of steps.
 LEARNING_RATE = {"a": 0.2, "b": 0.1, "c": 0.1}
+# The gradient method's optimiser per problem: L-BFGS's line search takes the long steps
+# that the 5-tunable problem needs from the start (Adam's steps are bounded by its rate).
+OPTIMIZER = {"a": "lbfgs", "b": "adam", "c": "adam"}
 METHODS = ("gradient", "cmaes", "nelder_mead", "random_search")
 STEP = 0.3  # initial step / sigma of the derivative-free methods, unconstrained units
 ACCEPT = Acceptance(max_increase=0.1, shrink=0.5, max_tries=4)
@@ -138,7 +141,7 @@ class _Recorder:
     def elapsed(self) -> float:
         return time.perf_counter() - self.t0
 
-    def record(self, values, candidates) -> None:
+    def record(self, values, candidates, stop: bool = True) -> None:
         t, cases = self.elapsed(), self.problem.case_evaluations - self.cases0
         for v, z in zip(values, candidates, strict=True):
             self.evaluations += 1
@@ -146,7 +149,12 @@ class _Recorder:
             if np.isfinite(v) and v < self.best:
                 self.best = v
                 self.points.append({"t": t, "cases": cases, "train": v, "z": z})
-        if t >= self.budget_s:
+        if stop:
+            self.check()
+
+    def check(self, *_) -> None:
+        """Stop the method (raise :class:`_Spent`) once its budget is spent."""
+        if self.elapsed() >= self.budget_s:
             raise _Spent
 
     def single(self, fn):
@@ -166,15 +174,24 @@ def _run_method(method: str, problem, z0, budget_s: float, cfg) -> _Recorder:
     rec = _Recorder(problem, budget_s)
     try:
         if method == "gradient":
+            o = cfg.optimizer
 
             def value_and_grad(z):
                 out = problem.value_and_grad(z)
-                rec.record([out[0][0]], [z])
+                # L-BFGS evaluates inside a host callback, where an exception cannot stop
+                # it: it records there and stops between its steps.
+                rec.record([out[0][0]], [z], stop=o.name != "lbfgs")
                 return out
 
-            o = cfg.optimizer
             if o.name == "lbfgs":
-                lbfgs(value_and_grad, z0, 10**9, o.memory_size, o.max_linesearch_steps)
+                lbfgs(
+                    value_and_grad,
+                    z0,
+                    10**9,
+                    o.memory_size,
+                    o.max_linesearch_steps,
+                    callback=rec.check,
+                )
             else:
                 optimise(
                     value_and_grad, z0, 10**9, o.name, o.learning_rate, o.lr_decay, accept=ACCEPT
@@ -222,6 +239,7 @@ def compare(problem_key: str, args) -> dict:
     overrides = [
         f"validation.cases={args.validation_cases}",
         f"optimizer.learning_rate={LEARNING_RATE[problem_key]}",
+        f"optimizer.name={OPTIMIZER[problem_key]}",
     ]
     if args.train_cases:
         overrides.append(f"train.cases={args.train_cases}")
@@ -247,6 +265,11 @@ def compare(problem_key: str, args) -> dict:
         "population": _timed(lambda: problem.smooth_values(zs0)),
         "gradient": _timed(lambda: problem.value_and_grad(z0)[1]),
     }
+    if cfg.optimizer.name == "lbfgs":  # its step program (line search), compiled once
+        o = cfg.optimizer
+        compile_s["gradient"] += _timed(
+            lambda: lbfgs(problem.value_and_grad, z0, 1, o.memory_size, o.max_linesearch_steps)[0]
+        )
     programs = {
         "gradient": "gradient",
         "cmaes": "population",

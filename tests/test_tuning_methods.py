@@ -111,6 +111,15 @@ def test_lbfgs_minimises_a_quadratic_in_a_few_steps():
     assert len(history) - 1 < 20
 
 
+def test_lbfgs_runs_of_one_shape_share_a_program_and_each_minimises_its_own_objective():
+    """The compiled L-BFGS step is cached per shape and calls the running objective: runs
+    of one shape after each other each minimise their own objective."""
+    for centre in (1.5, -2.0, 0.25):
+        vg = _toy(lambda w, c=centre: jnp.sum((w["p"] - c) ** 2))
+        z, _ = lbfgs(vg, {"p": jnp.zeros(3)}, steps=20, patience=3)
+        np.testing.assert_allclose(np.asarray(z["p"]), [centre] * 3, atol=1e-4)
+
+
 def _double_well(z):
     """Two basins: x = -1 (value 0.5) and x = +2 (value 0)."""
     x = z["x"]

@@ -54,6 +54,7 @@ evaluations; a non-finite value counts as a very bad one.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -344,14 +345,51 @@ def lbfgs(
         seen.append((x, float(v), aux))
         return np.asarray(v, dtype), np.asarray(ravel_pytree(g)[0], dtype)
 
-    shapes = (jax.ShapeDtypeStruct((), dtype), jax.ShapeDtypeStruct(x0.shape, dtype))
+    opt, step_fn, start_fn = _lbfgs_program(
+        tuple(x0.shape), np.dtype(dtype).name, memory_size, max_linesearch_steps
+    )
+    _LBFGS_HOST.append(host)
+    try:
+        return _lbfgs_run(
+            opt,
+            step_fn,
+            start_fn,
+            seen,
+            x0,
+            z0,
+            unravel,
+            steps,
+            patience,
+            min_improvement,
+            callback,
+        )
+    finally:
+        _LBFGS_HOST.pop()
+
+
+# The objective L-BFGS calls from inside its compiled step, innermost run last. The step
+# program calls it through ``_lbfgs_host``, so one compiled program per shape serves every
+# run: a second run (or a warm-up run before a timed one) compiles nothing.
+_LBFGS_HOST: list = []
+
+
+def _lbfgs_host(x):
+    return _LBFGS_HOST[-1](x)
+
+
+@functools.lru_cache(maxsize=16)
+def _lbfgs_program(shape: tuple, dtype_name: str, memory_size: int, max_linesearch_steps: int):
+    """``(optimiser, jitted step, jitted start evaluation)`` of L-BFGS on a flat vector of
+    ``shape``; the objective is the innermost :func:`lbfgs` run's (``_LBFGS_HOST``)."""
+    dtype = np.dtype(dtype_name)
+    shapes = (jax.ShapeDtypeStruct((), dtype), jax.ShapeDtypeStruct(shape, dtype))
 
     @jax.custom_vjp
     def value_fn(x):
-        return jax.pure_callback(host, shapes, x)[0]
+        return jax.pure_callback(_lbfgs_host, shapes, x)[0]
 
     def fwd(x):
-        v, g = jax.pure_callback(host, shapes, x)
+        v, g = jax.pure_callback(_lbfgs_host, shapes, x)
         return v, g
 
     value_fn.defvjp(fwd, lambda g, ct: (ct * g,))
@@ -370,7 +408,14 @@ def lbfgs(
     # The start is evaluated through the callback too: JAX caches compiled functions per
     # calling context, and one called both from here and from inside a callback would
     # compile twice.
-    f, g = jax.jit(lambda x: jax.pure_callback(host, shapes, x))(x0)
+    start_fn = jax.jit(lambda x: jax.pure_callback(_lbfgs_host, shapes, x))
+    return opt, step_fn, start_fn
+
+
+def _lbfgs_run(
+    opt, step_fn, start_fn, seen, x0, z0, unravel, steps, patience, min_improvement, callback
+):
+    f, g = start_fn(x0)
     _, f_start, aux = seen[-1]
     if not _finite(f_start, g):
         raise FloatingPointError(
