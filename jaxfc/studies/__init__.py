@@ -35,6 +35,9 @@ from ._comparisons import with_controller as with_controller
 from ._comparisons import worst_case as worst_case
 from ._comparisons import write_table as write_table
 from ._sensitivity import DIVERGED as DIVERGED
+from ._sensitivity import CENSOR_RULES as CENSOR_RULES
+from ._sensitivity import censor_value as censor_value
+from ._sensitivity import censored_name as censored_name
 from ._sensitivity import metric_sensitivity as metric_sensitivity
 from ._sensitivity import saltelli_group_size as saltelli_group_size
 from ._sensitivity import saltelli_uniforms as saltelli_uniforms

@@ -48,6 +48,7 @@ from ._loop_kinds import KINDS, PITCH, LoopKind
 from ._sensitivity import (
     DIVERGED,
     SENSITIVITY_DEFAULTS,
+    censored_name,
     metric_sensitivity,
     sensitivity_json,
     sensitivity_rows,
@@ -177,9 +178,29 @@ def _figures(data: dict, meta: dict, folder: Path, fig_dir: Path, kind: LoopKind
     return paths
 
 
-def _sobol_table(res: dict, names: list[str], key_metrics, options: dict) -> str:
-    """The markdown of one controller's Sobol' indices (key metrics and the divergence
-    indicator), quantities by decreasing ``ST``, then what was not analysed and why."""
+def _sobol_outputs_of(key_metrics) -> list[str]:
+    """The outputs of a Sobol' table and its figures: each key metric, then its censored
+    version, then the divergence indicator."""
+    return [*(n for m in key_metrics for n in (m, censored_name(m))), DIVERGED]
+
+
+def _censoring_note(c: dict, unit: str) -> str:
+    """``63 diverged cases set to 28.17 deg s (max: the largest value of any case)``."""
+    why = {
+        "max": "the largest value of any case",
+        "min": "the smallest value of any case",
+        "requirement": "the requirement's limit",
+    }.get(c["rule"], "a stated value")
+    what = {"diverged": "diverged cases", "nan": "nan values (diverged before t, unstable)"}
+    text = f"{c['cases']} {what[c['which']]} set to {c['value']:.4g} {unit}"
+    return f"{text.strip()} ({c['rule']}: {why})"
+
+
+def _sobol_table(res: dict, names: list[str], key_metrics, options: dict, units=None) -> str:
+    """The markdown of one controller's Sobol' indices (key metrics, their censored
+    versions and the divergence indicator), quantities by decreasing ``ST``, then the
+    censoring of each censored metric, then what was not analysed and why."""
+    units = units or {}
     out = [
         f"**Variance-based sensitivity** (Sobol' indices of {res['base_samples']} base "
         f"samples of Saltelli's scheme, {res['cases']} cases; +- the "
@@ -189,7 +210,8 @@ def _sobol_table(res: dict, names: list[str], key_metrics, options: dict) -> str
         "every metric in `sensitivity.csv`):\n\n"
     ]
     rows = []
-    for m in [*key_metrics, DIVERGED]:
+    outputs = _sobol_outputs_of(key_metrics)
+    for m in outputs:
         s = res["indices"].get(m)
         if s is None:
             continue
@@ -199,8 +221,22 @@ def _sobol_table(res: dict, names: list[str], key_metrics, options: dict) -> str
             )
     if rows:
         out.append(_md_table(["metric", "quantity", "S1", "S1 +-", "ST", "ST +-"], rows))
+    censored = res.get("censored", {})
+    notes = [
+        f"`{n}`: {_censoring_note(censored[n], units.get(censored[n]['metric'], ''))}"
+        for n in outputs
+        if n in censored and n in res["indices"]
+    ]
+    if notes:
+        out.append(
+            "Censored metrics (`<metric>_censored`: the indices of the metric with each "
+            "censored case's value set to the stated value, so that every case of the box "
+            "has one; an output of its own, not the metric of a flight to the end): "
+            + "; ".join(notes)
+            + ".\n"
+        )
     reasons: dict[str, list[str]] = {}
-    for m in [*key_metrics, DIVERGED]:
+    for m in outputs:
         if m in res["skipped"]:
             reasons.setdefault(res["skipped"][m], []).append(m)
     for reason, ms in reasons.items():
@@ -223,8 +259,14 @@ def _sobol_outputs(folder, fig_dir, results, names, units, key_metrics, options)
         w.writerows(rows)
     fig_dir.mkdir(exist_ok=True)
     paths = []
-    for m in [*key_metrics, DIVERGED]:
-        fig = sobol_figure(results, m, names, units.get(m, ""))
+    for m in _sobol_outputs_of(key_metrics):
+        notes = {
+            lab: _censoring_note(res["censored"][m], units.get(res["censored"][m]["metric"], ""))
+            for lab, res in results.items()
+            if m in res.get("censored", {})
+        }
+        unit = units.get(m.removesuffix("_censored"), units.get(m, ""))
+        fig = sobol_figure(results, m, names, unit, notes)
         if fig is not None:
             fig.savefig(fig_dir / f"sobol_{m}.png", dpi=100)
             paths.append(f"figures/sobol_{m}.png")
@@ -301,6 +343,7 @@ def write_report(folder: str | Path) -> Path:
                 s["seed"],
                 s["cases"],
                 alive=tuple(margin_units(margin_times)),
+                requirements={m: r.get("max", r.get("min")) for m, r in reqs.items()},
             )
             for label, cols in data.items()
         }
@@ -409,7 +452,7 @@ def write_report(folder: str | Path) -> Path:
             srows.append([m, *[f"{n} ({r:+.2f})" for n, r in ranked]])
         out.append(_md_table(["metric", "1st", "2nd", "3rd"], srows))
         if label in sobol:
-            out.append(_sobol_table(sobol[label], quantities, ranked_metrics, options))
+            out.append(_sobol_table(sobol[label], quantities, ranked_metrics, options, units))
     if len(data) > 1:
         out.append("## Controllers compared on the same cases\n")
         labs = list(data)

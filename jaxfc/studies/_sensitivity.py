@@ -48,6 +48,24 @@ samples instead would condition on survival, and the surviving inputs would no l
 independent and uniform over the box. A metric that is constant over the cases (no
 variance to apportion), one with non-finite values, and a study not yet completely
 flown are also reported as not analysed, with the reason.
+
+**Censored metrics.** ``[study.sensitivity.censor]`` names metrics whose indices are
+computed, beside the divergence indicator's, on the metric *censored*: each censored
+case's value replaced by one stated value, so every case of the box has a value and
+Saltelli's estimators apply. The indices are those of the function ``Y_c(x) = Y(x)`` for
+a case flown to the end, ``c`` otherwise: the share of the variance of "the metric, a
+lost case counted as ``c``" that each quantity explains, a different output from the
+metric of a flight to the end, and named as such (``<metric>_censored``,
+:func:`censored_name`). The censored cases are the diverged ones; for a metric of the
+flight up to a time of its own (a frozen-time margin, ``alive``) they are its ``nan``
+values (the case diverged before that time, or its frozen loop is unstable), since a
+case lost later has a valid margin at that time. The rule gives ``c``: ``"max"`` (the
+largest finite value of the metric over all the controller's cases, diverged ones
+included, so a lost case counts as at least as bad as any case flown, for a metric where
+larger is worse), ``"min"`` (the smallest, for a margin), ``"requirement"`` (the limit of
+the study's requirement on that metric) or a number (in the metric's report unit). With
+no censored case the metric's own indices are the answer and no censored output is
+made.
 """
 
 from __future__ import annotations
@@ -62,6 +80,39 @@ DIVERGED = "diverged"
 
 SENSITIVITY_DEFAULTS = {"calc_second_order": False, "num_resamples": 100, "confidence_level": 0.95}
 """The options of ``[study.sensitivity]`` when the section (or a key) is not given."""
+
+CENSOR_RULES = ("max", "min", "requirement")
+"""The named rules of ``[study.sensitivity.censor]`` (or a number): the value given to a
+censored case (module notes)."""
+
+
+def censored_name(metric: str) -> str:
+    """The name of ``metric``'s censored output in a sensitivity table (module notes)."""
+    return f"{metric}_censored"
+
+
+def censor_value(y, rule, requirement: float | None = None) -> float:
+    """The value ``c`` a censored case of the metric ``y`` takes under ``rule`` (module
+    notes): ``"max"`` / ``"min"`` of the finite values of ``y`` (censored cases
+    included), ``"requirement"`` the limit ``requirement``, or the number ``rule``.
+
+    Raises:
+        ValueError: an unknown rule, ``"requirement"`` without a limit, or no finite value.
+    """
+    y = np.asarray(y, dtype=np.float64)
+    if isinstance(rule, (int, float)) and not isinstance(rule, bool):
+        return float(rule)
+    if rule == "requirement":
+        if requirement is None:
+            raise ValueError("censor rule 'requirement': the metric has no requirement")
+        return float(requirement)
+    if rule not in ("max", "min"):
+        raise ValueError(f"censor rule {rule!r}: must be one of {CENSOR_RULES} or a number")
+    finite = y[np.isfinite(y)]
+    if finite.size == 0:
+        raise ValueError(f"censor rule {rule!r}: no finite value of the metric")
+    return float(finite.max() if rule == "max" else finite.min())
+
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -148,6 +199,7 @@ def metric_sensitivity(
     seed: int = 0,
     planned: int | None = None,
     alive: tuple[str, ...] = (),
+    requirements: dict[str, float] | None = None,
 ) -> dict:
     """The Sobol' indices of one controller's stored results (module notes).
 
@@ -164,11 +216,16 @@ def metric_sensitivity(
             like the others when no case diverged, and also when cases diverged, if every
             value is finite (no case diverged before that time, so every value is a sample
             over the whole box).
+        requirements: ``{metric: limit}`` of the study's requirements (the censor rule
+            ``"requirement"``).
 
     Returns:
         ``{"cases", "base_samples", "diverged", "indices": {metric: sobol_indices(...)},
-        "skipped": {metric: reason}}``; the divergence indicator is under
-        :data:`DIVERGED` when some but not all cases diverged.
+        "skipped": {metric: reason}, "censored": {name: {"metric", "rule", "value",
+        "cases", "which"}}}`` (``which``: ``"diverged"`` or ``"nan"``); the divergence
+        indicator is under :data:`DIVERGED` when some but not all cases diverged, a
+        censored metric (``options["censor"]``, module notes) under :func:`censored_name`
+        when some of its cases are censored.
     """
     opts = {**SENSITIVITY_DEFAULTS, **(options or {})}
     names = list(names)
@@ -177,7 +234,8 @@ def metric_sensitivity(
     cases = np.asarray(columns["case"])
     status = np.asarray(columns["status"])
     out = {"cases": int(cases.size), "base_samples": int(cases.size // group), "diverged": 0}
-    out["indices"], out["skipped"] = {}, {}
+    out["indices"], out["skipped"], out["censored"] = {}, {}, {}
+    censor = dict(opts.get("censor") or {})
     complete = np.array_equal(cases, np.arange(cases.size)) and cases.size % group == 0
     if planned is not None:
         complete = complete and cases.size == planned
@@ -191,6 +249,7 @@ def metric_sensitivity(
             f"incomplete study: {what}; Saltelli's estimators need every case of every base sample"
         )
         out["skipped"] = {m: reason for m in metrics}
+        out["skipped"].update({censored_name(m): reason for m in censor if m in metrics})
         return out
     failed = status != "OK"
     out["diverged"] = int(failed.sum())
@@ -204,6 +263,26 @@ def metric_sensitivity(
         out["indices"][name] = sobol_indices(
             y, names, second, int(opts["num_resamples"]), float(opts["confidence_level"]), seed
         )
+
+    def analyse_censored(m):
+        y = np.asarray(columns[m], dtype=np.float64)
+        cut = np.isnan(y) if m in alive else failed
+        if not cut.any():
+            return
+        name, rule = censored_name(m), censor[m]
+        try:
+            c = censor_value(y, rule, (requirements or {}).get(m))
+        except ValueError as err:
+            out["skipped"][name] = str(err)
+            return
+        out["censored"][name] = {
+            "metric": m,
+            "rule": rule,
+            "value": c,
+            "cases": int(cut.sum()),
+            "which": "nan" if m in alive else "diverged",
+        }
+        analyse(name, np.where(cut, c, y))
 
     if failed.any():
         reason = (
@@ -226,6 +305,9 @@ def metric_sensitivity(
     else:
         for m in metrics:
             analyse(m, columns[m])
+    for m in metrics:
+        if m in censor:
+            analyse_censored(m)
     return out
 
 
@@ -261,6 +343,7 @@ def sensitivity_json(results: dict[str, dict], names, options: dict) -> dict:
         "controllers": {
             label: {
                 **{k: res[k] for k in ("cases", "base_samples", "diverged", "skipped")},
+                "censored": res.get("censored", {}),
                 "indices": {m: plain(s) for m, s in res["indices"].items()},
             }
             for label, res in results.items()
@@ -268,9 +351,13 @@ def sensitivity_json(results: dict[str, dict], names, options: dict) -> dict:
     }
 
 
-def sobol_figure(results: dict[str, dict], metric: str, names, unit: str = "") -> Figure | None:
+def sobol_figure(
+    results: dict[str, dict], metric: str, names, unit: str = "", notes: dict | None = None
+) -> Figure | None:
     """Bars of ``S1`` and ``ST`` per quantity with their bootstrap intervals as error
-    bars, one panel per controller that has ``metric``'s indices; ``None`` if none has."""
+    bars, one panel per controller that has ``metric``'s indices; ``None`` if none has.
+    ``notes`` (``{controller: text}``) adds a line to a panel's title (e.g. the censoring
+    of a censored metric)."""
     have = {lab: res["indices"][metric] for lab, res in results.items() if metric in res["indices"]}
     if not have:
         return None
@@ -289,7 +376,8 @@ def sobol_figure(results: dict[str, dict], metric: str, names, unit: str = "") -
         ax.set_xticklabels(names, rotation=45, ha="right", fontsize=8)
         ax.set_ylabel("share of the variance")
         what = f"{metric} ({unit})" if unit else metric
-        ax.set_title(f"{label}: {what}", fontsize=9)
+        note = (notes or {}).get(label)
+        ax.set_title(f"{label}: {what}" + (f"\n{note}" if note else ""), fontsize=9)
         ax.grid(alpha=0.3, axis="y")
     axes[0].legend(fontsize=7)
     fig.tight_layout()

@@ -71,6 +71,9 @@ class SensitivitySection(StrictModel):
     calc_second_order: bool = SENSITIVITY_DEFAULTS["calc_second_order"]
     num_resamples: Annotated[int, Field(ge=2)] = SENSITIVITY_DEFAULTS["num_resamples"]
     confidence_level: Annotated[float, Field(gt=0, lt=1)] = SENSITIVITY_DEFAULTS["confidence_level"]
+    # {metric: rule}: the indices of the metric censored (jaxfc.studies, "Censored
+    # metrics"): each diverged case's value (a margin's nan) set to the rule's value.
+    censor: dict[str, Literal["max", "min", "requirement"] | FiniteFloat] | None = None
 
 
 class MarginsSection(StrictModel):
@@ -297,6 +300,20 @@ def _check(cfg: StudyConfig, source: str, kind: LoopKind = PITCH) -> None:
             raise ConfigError(
                 f"{source}: requirements.{name}: unknown metric of the {kind.name} loop; "
                 f"metrics: {', '.join(units)}"
+            )
+    sens = cfg.study.sensitivity
+    for name, rule in ((sens.censor or {}) if sens is not None else {}).items():
+        where = f"{source}: study.sensitivity.censor.{name} = {rule!r}"
+        if name not in units:
+            raise ConfigError(
+                f"{where}: unknown metric of the {kind.name} loop; a censored metric must be "
+                f"one of: {', '.join(units)}"
+            )
+        if rule == "requirement" and name not in cfg.requirements:
+            raise ConfigError(
+                f"{where}: the rule 'requirement' censors at the limit of "
+                f"[requirements.{name}], which the study does not have; give it, or the rule "
+                "'max', 'min' or a number"
             )
     _check_saltelli(cfg, source)
 
