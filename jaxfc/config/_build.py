@@ -43,6 +43,7 @@ from ..controllers._tabulated import (
     notch_section,
     pade_sections,
     second_order_section,
+    start_from_baseline,
 )
 from ..loops._pitch import PitchClosedLoop, PlantDynamics, PlantSensing
 from ..plants._flexible_slv import FlexiblePitchPlant
@@ -125,7 +126,11 @@ def _gain_schedule(section, nominal: LaunchVehicle, t_final: float, pid: bool):
 def build_aac(section: C.AACSection, nominal: LaunchVehicle, t_final: float):
     """Adaptive augmenting control on the gain-scheduled baseline of an ``"aac"`` section
     (the gains per deg^2 of the config become per rad^2)."""
-    baseline = _gain_schedule(section, nominal, t_final, section.baseline == "gain_scheduled_pid")
+    if section.baseline == "tabulated_gains":
+        baseline = build_tabulated(section.tabulated_baseline)
+    else:
+        pid = section.baseline == "gain_scheduled_pid"
+        baseline = _gain_schedule(section, nominal, t_final, pid)
     reference = None
     if section.reference_model == "design_poles":
         knots = None if section.reference_time_s is None else _f(section.reference_time_s)
@@ -166,7 +171,16 @@ def build_controller(section, nominal: LaunchVehicle, t_final: float):
     if section.kind == "adaptive_pd":
         ref = SecondOrderReference(_f(section.omega_rad_s), _f(section.zeta), knots)
         law = build_law(section, ref)
-        return _checked(lambda: adaptive_pd(nominal, ref, law, q, section.design_time_s), section)
+        start = section.start_from_baseline
+        if start is None:
+            design = lambda: adaptive_pd(nominal, ref, law, q, section.design_time_s)  # noqa: E731
+        else:  # the baseline's gains at the design time (its projection checked)
+            design = lambda: start_from_baseline(  # noqa: E731
+                adaptive_pd(nominal, ref, law, q, section.design_time_s),
+                build_tabulated(start),
+                section.design_time_s,
+            )
+        return _checked(design, section)
     ref = IntegralReference(
         _f(section.omega_rad_s),
         _f(section.zeta),

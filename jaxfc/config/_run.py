@@ -296,6 +296,10 @@ class AdaptiveSection(_PoleSection):
     # true: the same autopilot with its gains frozen at the design point (the update law
     # wrapped in jaxfc.adaptation.FrozenGains), the frozen-gain twin of an adaptive one.
     frozen_gains: bool | None = None
+    # A tabulated baseline (kind = "tabulated_gains", gains only) whose gains at
+    # design_time_s are the adaptive PD's initial gains instead of the matched ones
+    # (jaxfc.controllers.start_from_baseline).
+    start_from_baseline: TabulatedSection | None = None
 
 
 class AACSection(_PoleSection):
@@ -314,10 +318,21 @@ class AACSection(_PoleSection):
     model is ``"baseline_loop"`` (the baseline flying the nominal rigid simplified plant)
     or ``"design_poles"`` (the zero-lag integral reference model of the same poles, which
     leaves out ``mu_alpha``; PID baseline only).
+
+    ``baseline = "tabulated_gains"``: the baseline is the tabulated autopilot of the
+    section ``tabulated_baseline`` (``kind = "tabulated_gains"``, its filter chain, delay
+    and drift terms included), its ``"baseline_loop"`` reference model the table's
+    attitude and rate gains flying the nominal rigid simplified plant
+    (:class:`~jaxfc.controllers.TabulatedLoopReference`); the poles and
+    ``design_interval_s`` are then unused.
     """
 
     kind: Literal["aac"]
-    baseline: Literal["gain_scheduled_pd", "gain_scheduled_pid"] = "gain_scheduled_pid"
+    baseline: Literal["gain_scheduled_pd", "gain_scheduled_pid", "tabulated_gains"] = (
+        "gain_scheduled_pid"
+    )
+    # The baseline of baseline = "tabulated_gains": a tabulated_gains section.
+    tabulated_baseline: TabulatedSection | None = None
     design_interval_s: PositiveFloat = 1.0
     adaptation_gain_per_deg2_s: NonNegFloat = 500.0
     damper_gain_per_deg2_s: NonNegFloat = 50.0
@@ -395,6 +410,9 @@ class TabulatedSection(StrictModel):
     pade_order: Literal[1, 2] = 2
 
 
+AdaptiveSection.model_rebuild()
+AACSection.model_rebuild()
+
 ControllerSection = Annotated[
     GainScheduledSection | AdaptiveSection | AACSection | TabulatedSection,
     Field(discriminator="kind"),
@@ -464,6 +482,8 @@ def _check_rules(cfg: RunConfig, source: str) -> None:
         _check_tabulated(c, cfg, source)
     else:
         _check_poles(c, source)
+    if isinstance(c, AdaptiveSection) and c.start_from_baseline is not None:
+        _check_start_from_baseline(c, cfg, source)
     if isinstance(c, AdaptiveSection):
         size = 3 if c.kind == "adaptive_pid" else 2
         if c.zero_lag_reference and c.kind != "adaptive_pid":
@@ -685,6 +705,16 @@ def _check_aac(c: AACSection, cfg: RunConfig, source: str) -> None:
         check_actuator_step(
             source, value, cfg.run.dt_s, f"controller.{key}", "run.dt_s", blame="omega"
         )
+    tab, key = c.tabulated_baseline, "controller.tabulated_baseline"
+    if (c.baseline == "tabulated_gains") != (tab is not None):
+        raise ConfigError(
+            f"{source}: controller.baseline = {c.baseline!r} with {key} "
+            + ("not given" if tab is None else "given")
+            + ": AAC flies the tabulated baseline of controller.tabulated_baseline (a "
+            "tabulated_gains section) exactly when baseline = 'tabulated_gains'"
+        )
+    if tab is not None:
+        _check_tabulated(tab, cfg, source, key)
     if c.reference_model == "design_poles" and c.baseline != "gain_scheduled_pid":
         raise ConfigError(
             f"{source}: controller.reference_model = 'design_poles' with controller.baseline "
@@ -693,10 +723,35 @@ def _check_aac(c: AACSection, cfg: RunConfig, source: str) -> None:
         )
 
 
-def _check_tabulated(c: TabulatedSection, cfg: RunConfig, source: str) -> None:
+def _check_start_from_baseline(c: AdaptiveSection, cfg: RunConfig, source: str) -> None:
+    """An adaptive PD, started from a tabulated baseline of gains only (its law
+    ``[-theta, -rate, u_c]`` has no place for drift terms, filters or a delay)."""
+    key = "controller.start_from_baseline"
+    b = c.start_from_baseline
+    if c.kind != "adaptive_pd":
+        raise ConfigError(
+            f"{source}: {key} with controller.kind = {c.kind!r}: the tabulated baseline has "
+            "no integral gain to start an adaptive PID's from; use kind = 'adaptive_pd'"
+        )
+    _check_tabulated(b, cfg, source, key)
+    extra = [
+        f"{key}.{name} = {getattr(b, name)}"
+        for name in ("k_z_deg_m", "k_z_dot_deg_s_m", "filters", "delay_s")
+        if getattr(b, name)
+    ]
+    if extra:
+        raise ConfigError(
+            f"{source}: {extra[0]}: the adaptive PD's law [-theta, -rate, u_c] holds the "
+            "baseline's attitude and rate gains only; a start_from_baseline table has no "
+            "drift terms, filters or delay"
+        )
+
+
+def _check_tabulated(
+    c: TabulatedSection, cfg: RunConfig, source: str, key: str = "controller"
+) -> None:
     """Gain tables over the flight, filters with stable, resolvable poles, a delay whose
     Pade poles the step resolves."""
-    key = "controller"
     check_increasing(source, f"{key}.time_s", c.time_s, None)
     for name in TABULATED_GAINS:
         values = getattr(c, name)

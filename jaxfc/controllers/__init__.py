@@ -4,10 +4,6 @@ adaptive PD/PID and the re-entry vehicle's MIMO MRAC."""
 from ._base import AbstractController as AbstractController
 from ._gain_scheduled import design_gain_schedule as design_gain_schedule
 from ._gain_scheduled import GainScheduledPID as GainScheduledPID
-from ._aac import adaptive_augmenting_control as adaptive_augmenting_control
-from ._aac import AdaptiveAugmentingControl as AdaptiveAugmentingControl
-from ._aac import baseline_loop_reference as baseline_loop_reference
-from ._aac import BaselineLoopReference as BaselineLoopReference
 from ._mrac import adaptive_pd as adaptive_pd
 from ._mrac import adaptive_pid as adaptive_pid
 from ._mrac import check_projection as check_projection
@@ -36,3 +32,9 @@ from ._tabulated import second_order_section as second_order_section
 from ._tabulated import start_from_baseline as start_from_baseline
 from ._tabulated import tabulate_gain_schedule as tabulate_gain_schedule
 from ._tabulated import TabulatedAutopilot as TabulatedAutopilot
+from ._aac import adaptive_augmenting_control as adaptive_augmenting_control
+from ._aac import AdaptiveAugmentingControl as AdaptiveAugmentingControl
+from ._aac import baseline_loop_reference as baseline_loop_reference
+from ._aac import BaselineLoopReference as BaselineLoopReference
+from ._aac import tabulated_loop_reference as tabulated_loop_reference
+from ._aac import TabulatedLoopReference as TabulatedLoopReference

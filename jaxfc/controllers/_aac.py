@@ -82,6 +82,7 @@ from ..sim._schedule import Schedule
 from ..vehicles._launch_vehicle import LaunchVehicle
 from ._base import AbstractController, Scalar
 from ._gain_scheduled import GainScheduledPID
+from ._tabulated import TabulatedAutopilot
 
 
 class BaselineLoopReference(AbstractReferenceModel):
@@ -144,6 +145,51 @@ def baseline_loop_reference(
     )
 
 
+class TabulatedLoopReference(AbstractReferenceModel):
+    """The nominal loop of a tabulated baseline (:class:`~jaxfc.controllers.TabulatedAutopilot`)
+    as a reference model: its attitude and rate gains flying the nominal rigid simplified
+    plant ``theta'' = mu_alpha(t) theta + mu_c(t) delta`` with a perfect actuator and
+    perfect sensors; the table's filter chain, delay and drift terms are not in it (the
+    ideal loop the baseline's gains are meant to give).
+
+    States ``[theta_m (rad), theta_m_dot (rad/s)]``; with ``g = mu_c K_theta``:
+    ``A_m = [[0, 1], [mu_alpha - g, -mu_c K_theta_dot]]``, ``B_m = [0, g]``.
+
+    Attributes:
+        gains: the baseline's gain table (:attr:`TabulatedAutopilot.gains`).
+        mu_alpha: ``mu_alpha(t)`` of the nominal vehicle (1/s^2).
+        mu_c: ``mu_c(t)`` of the nominal vehicle (1/s^2).
+    """
+
+    gains: Schedule
+    mu_alpha: Schedule
+    mu_c: Schedule
+
+    @property
+    def size(self) -> int:
+        return 2
+
+    def matrices(self, t: Scalar) -> tuple[Float[Array, "2 2"], Float[Array, " 2"]]:
+        k = self.gains(t)
+        mu_c = self.mu_c(t)
+        g = mu_c * k[0]
+        zero, one = jnp.zeros_like(g), jnp.ones_like(g)
+        a = jnp.stack([jnp.stack([zero, one]), jnp.stack([self.mu_alpha(t) - g, -mu_c * k[1]])])
+        return a, jnp.stack([zero, g])
+
+
+def tabulated_loop_reference(
+    vehicle: LaunchVehicle, baseline: TabulatedAutopilot
+) -> TabulatedLoopReference:
+    """The :class:`TabulatedLoopReference` of ``baseline`` on the nominal ``vehicle``, its
+    coefficients tabulated at the gain table's times."""
+    times = baseline.gains.knots
+    coeffs = jax.vmap(vehicle.coefficients)(times)
+    return TabulatedLoopReference(
+        baseline.gains, Schedule(times, coeffs.mu_alpha), Schedule(times, coeffs.mu_c)
+    )
+
+
 class AdaptiveAugmentingControl(AbstractController):
     """Adaptive augmenting control (module docstring): the baseline's command times an
     adapted forward-loop gain ``k_T``.
@@ -153,7 +199,8 @@ class AdaptiveAugmentingControl(AbstractController):
     rad, rad, rad^2, -); ``k_T`` changes only at the samples (:meth:`at_sample`).
 
     Attributes:
-        baseline: the gain-scheduled autopilot whose command is multiplied.
+        baseline: the autopilot whose command is multiplied: a gain-scheduled PD/PID, or
+            the tabulated baseline (:class:`~jaxfc.controllers.TabulatedAutopilot`).
         reference: the reference model of the nominal loop, driven by ``u_c``, its first
             state the attitude (rad).
         adaptation_gain: ``a`` (1/(rad^2 s)), >= 0.
@@ -168,7 +215,7 @@ class AdaptiveAugmentingControl(AbstractController):
         gain_min: ``k_min`` (-), > 0. gain_max: ``k_max`` (-), > ``k_min``.
     """
 
-    baseline: GainScheduledPID
+    baseline: GainScheduledPID | TabulatedAutopilot
     reference: AbstractReferenceModel
     adaptation_gain: Scalar
     damper_gain: Scalar
@@ -182,6 +229,12 @@ class AdaptiveAugmentingControl(AbstractController):
     gain_max: Scalar
 
     sampled: ClassVar[bool] = True
+
+    @property
+    def navigated(self) -> bool:
+        """Whether the baseline has drift terms (the loop then hands the autopilot the
+        lateral drift velocity too)."""
+        return bool(getattr(self.baseline, "navigated", False))
 
     def init(self) -> PyTree[Array]:
         zero = jnp.zeros(1)
@@ -258,7 +311,7 @@ class AdaptiveAugmentingControl(AbstractController):
 
 def adaptive_augmenting_control(
     vehicle: LaunchVehicle,
-    baseline: GainScheduledPID,
+    baseline: GainScheduledPID | TabulatedAutopilot,
     adaptation_gain,
     damper_gain,
     highpass,
@@ -270,12 +323,13 @@ def adaptive_augmenting_control(
     leakage_target=1.0,
     reference: AbstractReferenceModel | None = None,
 ) -> AdaptiveAugmentingControl:
-    """AAC on ``baseline``, by default with the :class:`BaselineLoopReference` of the
-    nominal ``vehicle``.
+    """AAC on ``baseline``, by default with the :class:`BaselineLoopReference` (a
+    gain-scheduled baseline) or the :class:`TabulatedLoopReference` (a tabulated one) of
+    the nominal ``vehicle``.
 
     Args:
         vehicle: the nominal vehicle (for the default reference model).
-        baseline: the gain-scheduled autopilot.
+        baseline: the gain-scheduled or the tabulated autopilot.
         adaptation_gain: ``a`` (1/(rad^2 s)). damper_gain: ``beta`` (1/(rad^2 s)).
         highpass, lowpass: the spectral damper's corners (rad/s).
         performance_lowpass: the performance error's low-pass corner (rad/s).
@@ -286,7 +340,9 @@ def adaptive_augmenting_control(
         reference: another reference model (first state the attitude), or ``None``.
     """
     f = lambda x: jnp.asarray(x, dtype=float)  # noqa: E731
-    if reference is None:
+    if reference is None and isinstance(baseline, TabulatedAutopilot):
+        reference = tabulated_loop_reference(vehicle, baseline)
+    elif reference is None:
         reference = baseline_loop_reference(vehicle, baseline)
     k_min, k_max = gain_limits
     return AdaptiveAugmentingControl(
