@@ -364,3 +364,29 @@ def test_a_landing_study_cannot_ask_for_margins(tmp_path, root):
     path.write_text(text.replace("[study]\n", "[study]\nmargins = { times_s = [10.0] }\n", 1))
     with pytest.raises(ConfigError, match=r"study.margins: frozen-time margins are of the"):
         load_study(path)
+
+
+def test_rerun_re_reads_the_margin_columns_and_says_whether_they_reproduced(study, capsys):
+    """``jaxfc mc rerun`` of a study with margins flies the case's chunk with its frozen
+    loops and compares the margin columns too: all equal, bit for bit (the 3 s columns are
+    nan, unstable frozen loops, and equal the stored nan); a value that differs is named."""
+    from jaxfc.app._cli import main
+    from jaxfc.studies import margin_names
+    from jaxfc.studies._rerun import reproduction_summary
+
+    assert main(["mc", "rerun", str(study["folder"]), "--case", "5"]) == 0
+    out = capsys.readouterr().out
+    names = margin_names(TIMES)
+    for name in names:
+        assert f"adaptive_pid: {name}" in out or f"Adaptive PID: {name}" in out, name
+    assert f"margin columns: reproduced the stored case exactly: all {len(names)} metrics" in out
+    lines = [x for x in out.splitlines() if x.startswith("reproduced the stored case exactly")]
+    assert len(lines) == 1 and f"all {len(names) + 8} metrics equal, bit for bit" in lines[0]
+    stored = {k: study["stored"][k][5] for k in names}
+    assert math.isnan(stored["phase_margin_deg_t3"])
+    diffs = {f"x: {k}": (v, v) for k, v in stored.items()}
+    assert reproduction_summary(diffs).startswith("reproduced the stored case exactly")
+    diffs["x: phase_margin_deg_t3"] = (stored["phase_margin_deg_t3"], 41.0)
+    assert reproduction_summary(diffs).startswith(
+        "not reproduced exactly: largest relative difference inf (x: phase_margin_deg_t3)"
+    )

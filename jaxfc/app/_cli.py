@@ -124,17 +124,24 @@ def _cmd_mc(args) -> int:
 
 
 def _cmd_rerun(args) -> int:
+    from ..studies._frozen_margins import margin_names, study_margin_times
     from ..studies._rerun import reproduction_summary, rerun_case
 
     study_json = Path(args.study) / "study.json"
+    margin_columns: set[str] = set()
     if study_json.is_file():  # as many devices as the study was sharded over
-        _use_cpu_cores(len(json.loads(study_json.read_text()).get("devices", [])) or None)
+        meta = json.loads(study_json.read_text())
+        _use_cpu_cores(len(meta.get("devices", [])) or None)
+        margin_columns = set(margin_names(study_margin_times(meta.get("study", {}))))
     folder, diffs = rerun_case(args.study, args.case, args.controller)
     print(f"wrote {folder}")
     for k, v in diffs.items():
         print(f"  {k:24s} stored {v[0]:.6g}  re-flown {v[1]:.6g}")
     if diffs:
         print(reproduction_summary(diffs))
+        margins = {k: v for k, v in diffs.items() if k.split(": ", 1)[1] in margin_columns}
+        if margins:
+            print(f"margin columns: {reproduction_summary(margins)}")
     return 0
 
 

@@ -15,6 +15,12 @@ the same code with recording switched on, a different compiled program whose met
 agree with the first to float32 rounding (XLA may fuse, and so round, the two programs
 differently).
 
+A study with ``[study.margins]`` has its margin columns re-read too: the chunk program
+that re-flies the case keeps its frozen loops at the margin times, as the study's did,
+and their margins are compared with the stored columns like the loop's metrics (a
+``nan``, a case lost before the time or an unstable frozen loop, equals a stored
+``nan``).
+
 The stored chunk that holds the case is verified first (:mod:`jaxfc.studies`): if it is
 damaged (truncated, changed, copied in from another study), the rerun is refused with a
 :class:`~jaxfc.studies.StoreError` naming it, rather than compared with numbers that are
@@ -40,6 +46,7 @@ from ..loops._pitch_metrics import to_report_units
 from ..sim._simulate import SimulationResult
 from . import _study_config as S
 from ._comparisons import with_controller
+from ._frozen_margins import margin_names, study_margin_times
 from ._loop_kinds import KINDS, PITCH
 from ._montecarlo import ChunkRunner
 from ._runner import atomic_folder, package_versions, write_run_folder
@@ -80,14 +87,20 @@ def rerun_case(folder, case: int, controller: str | None = None) -> tuple[Path, 
         )
         runner = ChunkRunner(cfg, spec, 1, s.seed, table, devices=jax.local_devices()[:1])
         _, hist, values = runner.histories(np.array([case]))
+        # [study.margins]: the chunk flown as the study flew it, its frozen loops kept and
+        # their margins read again (the margin columns compared with the stored ones).
+        times = study_margin_times(meta["study"])
         exact = ChunkRunner(
             with_controller(base, meta["controllers"][lab], save_history=False),
             spec,
             s.chunk_size,
             s.seed,
             table,
+            margin_times=times,
         )
-        one = _one_case(_in_its_chunk(exact, case, s.chunk_size, s.cases), hist)
+        metrics, *flown = _in_its_chunk(exact, case, s.chunk_size, s.cases)
+        margins = {k: metrics.pop(k) for k in margin_names(times)}
+        one = _one_case((metrics, *flown), hist)
         from ._plots import single_run_figures
 
         params = dict(zip(spec.names, map(float, values[0]), strict=True))
@@ -99,6 +112,7 @@ def rerun_case(folder, case: int, controller: str | None = None) -> tuple[Path, 
             figures=lambda res, d, t=cfg.run.name: single_run_figures(res, d, title=t),
         )
         _compare(stored, lab, case, to_report_units(one.metrics), diffs)
+        _compare(stored, lab, case, {k: v[0] for k, v in margins.items()}, diffs)
     return out, diffs
 
 
@@ -183,10 +197,15 @@ def _rerun_system(folder, kind, base, meta, lab, spec, case, table):
 def reproduction_summary(diffs: dict) -> str:
     """One line on whether a re-flown case reproduced its stored metrics: exactly (every
     metric equal, bit for bit), or the largest relative difference and where."""
-    rel = {
-        k: 0.0 if a == b or (np.isnan(a) and np.isnan(b)) else abs(b - a) / max(abs(a), 1e-30)
-        for k, (a, b) in diffs.items()
-    }
+
+    def relative(a, b):
+        if a == b or (np.isnan(a) and np.isnan(b)):
+            return 0.0
+        if not (np.isfinite(a) and np.isfinite(b)):  # nan or inf on one side only
+            return float("inf")
+        return abs(b - a) / max(abs(a), 1e-30)
+
+    rel = {k: relative(a, b) for k, (a, b) in diffs.items()}
     worst = max(rel, key=rel.get)
     if rel[worst] == 0.0:
         return f"reproduced the stored case exactly: all {len(diffs)} metrics equal, bit for bit"
