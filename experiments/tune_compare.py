@@ -35,7 +35,8 @@ improves its best training objective, the time, the case evaluations so far and 
 candidate are recorded.
 
 How a method's point is chosen. Afterwards those candidates (at most 12 per method,
-spread over the run, always the last) are scored exactly (no smoothing) on the
+half spread over the training values they reach and half over the run, the first and
+the last always kept: ``jaxfc.tuning.thin_points``) are scored exactly (no smoothing) on the
 selection cases (``--selection-cases``, 64, drawn with the tuning file's
 ``selection.seed``, 300) and on the validation cases. A method's choice at time t is its
 candidate up to t with the least selection objective, as ``jaxfc tune`` chooses with a
@@ -291,7 +292,8 @@ def compare(problem_key: str, args) -> dict:
             file=sys.stderr,
         )
         validated = []
-        for i in thin_points(range(len(rec.points)), MAX_VALIDATED):
+        trains = [p["train"] for p in rec.points]
+        for i in thin_points(range(len(rec.points)), MAX_VALIDATED, trains):
             p = rec.points[i]
             e = problem.evaluate(p["z"], validation, chunk=validation.size)
             chosen = problem.evaluate(p["z"], selection, chunk=selection.size)

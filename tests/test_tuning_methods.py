@@ -209,6 +209,12 @@ def test_selection_thins_to_its_budget_keeping_the_last_and_prefers_the_earlier_
     assert thin_points([2, 4], 5) == [2, 4]
     with pytest.raises(ValueError, match="keep = 0"):
         thin_points([1], 0)
+    # A fast fall then a long crawl (a line search): thinning by value keeps the fall.
+    values = [10.0, 4.3, 3.6] + list(np.linspace(3.5, 3.23, 80))
+    picked = thin_points(list(range(len(values))), 5, values)
+    assert picked[0] == 0 and picked[-1] == len(values) - 1 and len(picked) <= 5
+    assert 1 in picked  # 4.3, which index thinning would skip
+    assert 1 not in thin_points(list(range(len(values))), 5)
     history = [{"step": i, "value": 10.0 - i, "accepted": True, "z": i} for i in range(6)]
     chosen, rows = select_on_held_out(history, lambda z: {"exact": 1.0, "diverged": 0.0}, 3)
     assert [r["index"] for r in rows] == [0, 2, 5] and chosen == 0

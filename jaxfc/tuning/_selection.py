@@ -7,8 +7,9 @@ remedy a tuning run applies after it has run, without looking at the validation 
 
 1. the run's *improvement points* are its accepted points that lowered the training
    objective below everything before them (the start included);
-2. at most ``keep`` of them are kept, spread evenly over the run, the last always kept
-   (:func:`thin_points`);
+2. at most ``keep`` of them are kept, spread evenly over the training values they reach
+   (so a run that falls fast and then crawls keeps points of its fall), the first and the
+   last always kept (:func:`thin_points`);
 3. each is scored exactly on the selection cases, drawn with their own seed (neither
    training nor validation cases), and the lowest selection objective is the tuned
    point; among equals the earlier (:func:`select_on_held_out`).
@@ -36,15 +37,40 @@ def improvement_points(values: Sequence[float], accepted: Sequence[bool] | None 
     return out
 
 
-def thin_points(indices: Sequence[int], keep: int) -> list:
-    """At most ``keep`` of ``indices``, spread evenly over them, the last always kept."""
+def thin_points(indices: Sequence[int], keep: int, values: Sequence[float] | None = None) -> list:
+    """At most ``keep`` of ``indices``, the first and the last always kept.
+
+    Without ``values``, spread evenly over the indices. With ``values`` (the training
+    value at each of ``indices``, falling as improvement points do), half are spread over
+    the values (over their logarithm when all are positive: the point nearest each of
+    ``keep // 2`` levels from the first value to the last) and the rest over the indices
+    (of ``keep`` evenly spaced ones, the farthest from those kept, in turn). A run that
+    falls fast and then crawls (a line search) keeps points of its fall, where the point
+    that generalises often lies, and of its crawl."""
     if keep < 1:
         raise ValueError(f"keep = {keep}: must be >= 1")
     indices = list(indices)
     if len(indices) <= keep:
         return indices
-    picks = np.unique(np.round(np.linspace(0, len(indices) - 1, keep)).astype(int))
-    return [indices[i] for i in picks]
+    if keep == 1:
+        return indices[-1:]
+    if values is None:
+        picks = np.unique(np.round(np.linspace(0, len(indices) - 1, keep)).astype(int))
+        return [indices[i] for i in picks]
+    v = np.asarray(values, dtype=float)
+    if len(v) != len(indices):
+        raise ValueError(f"values: {len(v)} given for {len(indices)} indices")
+    if np.all(v > 0):
+        v = np.log(v)
+    picks = {0, len(v) - 1}
+    picks.update(int(np.argmin(np.abs(v - level))) for level in np.linspace(v[0], v[-1], keep // 2))
+    # The rest spread over the run: of evenly spaced indices, the farthest from those kept.
+    spread = set(np.round(np.linspace(0, len(v) - 1, keep)).astype(int).tolist()) - picks
+    while spread and len(picks) < keep:
+        far = max(sorted(spread), key=lambda i: min(abs(i - j) for j in picks))
+        picks.add(far)
+        spread.discard(far)
+    return [indices[i] for i in sorted(picks)]
 
 
 def select_on_held_out(history: Sequence[dict], score: Callable, keep: int = 12):
@@ -55,7 +81,8 @@ def select_on_held_out(history: Sequence[dict], score: Callable, keep: int = 12)
     ``index``, ``step``, ``train`` (the run's training value), ``selection`` and
     ``diverged``, and ``chosen`` on the selected one."""
     values = [h["value"] for h in history]
-    points = thin_points(improvement_points(values, [h["accepted"] for h in history]), keep)
+    better = improvement_points(values, [h["accepted"] for h in history])
+    points = thin_points(better, keep, [values[i] for i in better])
     if not points:
         raise ValueError("no finite accepted point in the history to select from")
     rows = []
