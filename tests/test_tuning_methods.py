@@ -217,7 +217,8 @@ def test_selection_thins_to_its_budget_keeping_the_last_and_prefers_the_earlier_
     assert 1 not in thin_points(list(range(len(values))), 5)
     history = [{"step": i, "value": 10.0 - i, "accepted": True, "z": i} for i in range(6)]
     chosen, rows = select_on_held_out(history, lambda z: {"exact": 1.0, "diverged": 0.0}, 3)
-    assert [r["index"] for r in rows] == [0, 2, 5] and chosen == 0
+    # the value level between 10 and 5 (in log) is 7.07: the point at 7
+    assert [r["index"] for r in rows] == [0, 3, 5] and chosen == 0
     with pytest.raises(ValueError, match="no finite accepted point"):
         select_on_held_out([{"value": float("inf"), "accepted": True, "z": 0}], None)
 

@@ -43,7 +43,7 @@ def thin_points(indices: Sequence[int], keep: int, values: Sequence[float] | Non
     Without ``values``, spread evenly over the indices. With ``values`` (the training
     value at each of ``indices``, falling as improvement points do), half are spread over
     the values (over their logarithm when all are positive: the point nearest each of
-    ``keep // 2`` levels from the first value to the last) and the rest over the indices
+    ``keep // 2`` levels evenly between the first value and the last) and the rest over the indices
     (of ``keep`` evenly spaced ones, the farthest from those kept, in turn). A run that
     falls fast and then crawls (a line search) keeps points of its fall, where the point
     that generalises often lies, and of its crawl."""
@@ -63,7 +63,8 @@ def thin_points(indices: Sequence[int], keep: int, values: Sequence[float] | Non
     if np.all(v > 0):
         v = np.log(v)
     picks = {0, len(v) - 1}
-    picks.update(int(np.argmin(np.abs(v - level))) for level in np.linspace(v[0], v[-1], keep // 2))
+    levels = np.linspace(v[0], v[-1], keep // 2 + 2)[1:-1]  # between the first and last
+    picks.update(int(np.argmin(np.abs(v - level))) for level in levels)
     # The rest spread over the run: of evenly spaced indices, the farthest from those kept.
     spread = set(np.round(np.linspace(0, len(v) - 1, keep)).astype(int).tolist()) - picks
     while spread and len(picks) < keep:
