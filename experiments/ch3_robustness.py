@@ -8,7 +8,8 @@ diverging ("divergence" criterion). ``find_threshold`` searches ``a`` in [0, --h
 a grid of --points magnitudes flown as ONE vmapped batch, then --rounds - 1 rounds of
 bisection, each again --points cases in one batch. Every autopilot is then flown at its
 saturation limit with time histories. --gamma-scale multiplies the adaptive autopilots'
-adaptation rates (the thesis: projection and BLF "allow higher adaptation gains").
+adaptation rates (the adaptive PIDs' Gamma, AAC's adaptation gain; the thesis: projection
+and BLF "allow higher adaptation gains").
 
     python experiments/ch3_robustness.py [--t-final 30] [--out DIR]
         [--high 2.5] [--points 9] [--rounds 3] [--gamma-scale 1]
@@ -76,6 +77,20 @@ def failure(flown: dict, magnitude: float) -> str:
     return ""
 
 
+def scaled(section: dict, label: str, scale: float) -> tuple[dict, str]:
+    """An adaptive autopilot with its adaptation rates times ``scale``: an adaptive PD/PID's
+    ``Gamma``, AAC's adaptation gain ``a`` (its spectral damper left as it is). A
+    frozen-gain twin (``frozen_gains``) and a gain-scheduled autopilot adapt nothing and
+    are returned unchanged."""
+    if "gamma" in section and not section.get("frozen_gains", False):
+        section = {**section, "gamma": [g * scale for g in section["gamma"]]}
+        return section, f"{label} (Gamma x {scale:g})"
+    if section.get("kind") == "aac":
+        rate = "adaptation_gain_per_deg2_s"
+        return {**section, rate: section[rate] * scale}, f"{label} (a x {scale:g})"
+    return section, label
+
+
 def parse():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", default=str(ROOT / "experiments" / "results" / "ch3_robustness"))
@@ -103,9 +118,8 @@ if __name__ == "__main__":
     rows, limit_h, evaluated = [], {}, []
     for _key, (label, section) in load_controllers(CONTROLLERS, keyed=True).items():
         t0 = time.perf_counter()
-        if "gamma" in section and a.gamma_scale != 1.0:
-            section = {**section, "gamma": [g * a.gamma_scale for g in section["gamma"]]}
-            label = f"{label} (Gamma x {a.gamma_scale:g})"
+        if a.gamma_scale != 1.0:
+            section, label = scaled(section, label, a.gamma_scale)
         found, flown = search(cfg, section, a.high, a.points, a.rounds)
         sat, div = found["saturation"], found["divergence"]
         batches = len(flown)
