@@ -1,10 +1,14 @@
 """Thesis chapter 4 (section 4.4, Tables 4.1-4.2, figs. 4.3-4.24): approach and landing
-of the HL-20 under MIMO MRAC with the quadratic, rectangular-projection and barrier laws.
+of the HL-20 under MIMO MRAC with the quadratic, rectangular-projection and barrier laws,
+each beside its frozen-gain twin (``[twins]`` of the config: the same autopilot with
+``Theta' = 0``).
 
-For each update law the five Table 4.1 cases (no gusts) and the nominal vehicle with the
-alpha/beta gusts of section 4.4.3 fly as ONE batched solve on the nonlinear 6-DoF model.
-Writes ``table.md`` / ``table.csv`` (Table 4.2 beside the thesis's numbers) and the
-figures under ``experiments/results/ch4_landing/``, and prints the table.
+For each update law and each twin the five Table 4.1 cases (no gusts) and the nominal
+vehicle with the alpha/beta gusts of section 4.4.3 fly as ONE batched solve on the
+nonlinear 6-DoF model. Writes ``table.md`` / ``table.csv`` (Table 4.2 beside the thesis's
+numbers), ``adaptation.md`` / ``adaptation.csv`` (each law's lead over its twin: what
+adaptation earns; the landing has no gain-scheduled baseline) and the figures under
+``experiments/results/ch4_landing/``, and prints the tables.
 
     python experiments/ch4_landing.py [--t-final 20] [--set controllers.quadratic.gamma_lateral=[1]]
 """
@@ -26,7 +30,13 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 from jaxfc.analysis import lateral_directional_model, short_period_model, trim  # noqa: E402
 from jaxfc.config import CONTROLLERS, build_landing, load_landing_config
-from jaxfc.studies import cpu_isa, package_versions, run_cases, table_metrics  # noqa: E402
+from jaxfc.studies import (  # noqa: E402
+    FROZEN_SUFFIX,
+    cpu_isa,
+    package_versions,
+    run_cases,
+    table_metrics,
+)
 
 ROOT = Path(__file__).resolve().parent.parent
 LABELS = {
@@ -69,10 +79,10 @@ COLUMNS = [
 
 
 def fly(cfg, t_final):
-    """Every controller: the Table 4.1 cases, then the nominal vehicle with gusts."""
+    """Every update law and twin: the Table 4.1 cases, then the nominal vehicle with gusts."""
     cases = [c.name for c in cfg.cases]
     runs = {}
-    for controller in CONTROLLERS:
+    for controller in cfg.controller_names():
         loops = [build_landing(cfg, controller, c, gusts=False) for c in cases]
         loops.append(build_landing(cfg, controller, "nominal", gusts=True))
         start = time.perf_counter()
@@ -92,10 +102,17 @@ def _fmt(v):
     return "-" if v is None else str(v)
 
 
+def label(cfg, controller: str) -> str:
+    """The table's name of an update law or of a twin (its law's, with FROZEN_SUFFIX)."""
+    if controller in cfg.twins:
+        return LABELS[cfg.twins[controller].twin_of] + FROZEN_SUFFIX
+    return LABELS[controller]
+
+
 def write_tables(cfg, runs, out: Path):
     remarks = {c.name: c.remark for c in cfg.cases}
     rows = []
-    for controller in ("barrier", "rectangular_projection", "quadratic"):
+    for controller in runs:
         result, names = runs[controller]
         for i, name in enumerate(names):
             m = table_metrics(cfg, result, i)
@@ -119,7 +136,7 @@ def write_tables(cfg, runs, out: Path):
         thesis = THESIS.get((r["case"], r["controller"]))
         t_nums = " / ".join(_fmt(v) for v in thesis[:6]) if thesis else ""
         t_rem = thesis[6] if thesis else ""
-        cells = [r["case"], LABELS[r["controller"]], *[_fmt(r[k]) for k, _ in COLUMNS]]
+        cells = [r["case"], label(cfg, r["controller"]), *[_fmt(r[k]) for k, _ in COLUMNS]]
         cells += [r["remark"], t_nums, t_rem]
         lines.append("| " + " | ".join(cells) + " |")
     cases = "\n".join(
@@ -128,6 +145,97 @@ def write_tables(cfg, runs, out: Path):
     text = "\n".join(lines) + "\n\nCases:\n" + cases + "\n"
     (out / "table.md").write_text(text)
     return rows, text
+
+
+def adaptation_table(cfg, runs, out: Path) -> str:
+    """Each update law against its frozen-gain twin, case by case: what adaptation earns.
+
+    The landing has no gain-scheduled baseline, so the lead is over the twin alone:
+    ``m_T - m_A`` and its share of the twin's ``m_T`` (the part of the twin's error that
+    adaptation removes) for the tracking IAE (the loop's ``tracking_iae``: the integral of
+    ``|alpha_c - alpha| + |phi_c - phi| + |beta|``), beside the steady bank error and the
+    max alpha error. A case either of the pair does not fly to the end is n/a, with both
+    failure times."""
+    rows = []
+    for twin, section in cfg.twins.items():
+        law = section.twin_of
+        (ra, names), (rt, _) = runs[law], runs[twin]
+        for i, case in enumerate(names):
+            a, t = table_metrics(cfg, ra, i), table_metrics(cfg, rt, i)
+            iae_a, iae_t = (float(np.degrees(r.metrics["tracking_iae"][i])) for r in (ra, rt))
+            both = a["passed"] and t["passed"]
+            nan = float("nan")
+            rows.append(
+                {
+                    "case": case,
+                    "controller": law,
+                    "twin": twin,
+                    "tracking_iae_deg_s": iae_a if both else nan,
+                    "tracking_iae_twin_deg_s": iae_t if both else nan,
+                    "lead_deg_s": iae_t - iae_a if both else nan,
+                    "share_of_twin": (iae_t - iae_a) / iae_t if both else nan,
+                    "steady_bank_error_deg": a["steady_bank_error_deg"] if both else nan,
+                    "steady_bank_error_twin_deg": t["steady_bank_error_deg"] if both else nan,
+                    "max_alpha_error_deg": a["max_alpha_error_deg"] if both else nan,
+                    "max_alpha_error_twin_deg": t["max_alpha_error_deg"] if both else nan,
+                    "fail_time_s": a["fail_time_s"],
+                    "fail_time_twin_s": t["fail_time_s"],
+                }
+            )
+    with open(out / "adaptation.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+
+    def num(v, spec=".3g"):
+        return "n/a" if not np.isfinite(v) else format(v, spec)
+
+    def fails(v):
+        return "flies to the end" if not np.isfinite(v) else f"{v:.1f} s"
+
+    head = [
+        "case",
+        "scheme",
+        "tracking IAE (deg s)",
+        "twin's tracking IAE (deg s)",
+        "lead over the twin (deg s)",
+        "share of the twin's IAE",
+        "steady bank error, law / twin (deg)",
+        "max alpha error, law / twin (deg)",
+        "loss of control, law / twin",
+    ]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in rows:
+        share = r["share_of_twin"]
+        cells = [
+            r["case"],
+            LABELS[r["controller"]],
+            num(r["tracking_iae_deg_s"], ".4g"),
+            num(r["tracking_iae_twin_deg_s"], ".4g"),
+            num(r["lead_deg_s"], ".4g"),
+            "n/a" if not np.isfinite(share) else f"{100 * share:.1f} %",
+            f"{num(r['steady_bank_error_deg'])} / {num(r['steady_bank_error_twin_deg'])}",
+            f"{num(r['max_alpha_error_deg'])} / {num(r['max_alpha_error_twin_deg'])}",
+            f"{fails(r['fail_time_s'])} / {fails(r['fail_time_twin_s'])}",
+        ]
+        lines.append("| " + " | ".join(cells) + " |")
+    twins = list(cfg.twins)
+    same = all(
+        all(
+            np.array_equal(np.asarray(runs[twins[0]][0].history[k]), np.asarray(v))
+            for k, v in runs[t][0].history.items()
+        )
+        for t in twins[1:]
+    )
+    note = (
+        "The twins of the three laws fly bit for bit the same (the laws share the design and "
+        "its initial gains)."
+        if same
+        else "The twins of the laws do not fly the same."
+    )
+    text = "\n".join(lines) + "\n\n" + note + "\n"
+    (out / "adaptation.md").write_text(text)
+    return text
 
 
 def design_check(cfg, out: Path) -> str:
@@ -175,20 +283,27 @@ def _history(result, i):
     return t, {k: v[i] for k, v in h.items()}
 
 
-def figures(runs, out: Path):
+def figures(cfg, runs, out: Path):
+    """Each case's figures: the three laws (solid) and their frozen-gain twins (dotted, in
+    their law's colour), and the laws' adapted gains."""
     names = runs["quadratic"][1]
     paths = []
+
+    def style(c):
+        law = cfg.twins[c].twin_of if c in cfg.twins else c
+        return {"color": COLOURS[law], "ls": ":" if c in cfg.twins else "-"}
+
     for i, name in enumerate(names):
         tag = name.replace(" + ", "_").replace(" ", "_")
-        data = {c: _history(runs[c][0], i) for c in CONTROLLERS}
+        data = {c: _history(runs[c][0], i) for c in runs}
         # Longitudinal plane (figs. 4.3, 4.8, 4.12, 4.14, 4.17, 4.20).
         fig, ax = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
         t, h0 = data["quadratic"]
         ax[0].plot(t, np.degrees(h0["alpha_command"]), "k--", label="command")
         for c, (t, h) in data.items():
-            ax[0].plot(t, np.degrees(h["alpha"]), color=COLOURS[c], label=LABELS[c])
-            ax[1].plot(t, np.degrees(h["alpha_command"] - h["alpha"]), color=COLOURS[c])
-            ax[2].plot(t, np.degrees(h["q"]), color=COLOURS[c])
+            ax[0].plot(t, np.degrees(h["alpha"]), **style(c), label=label(cfg, c))
+            ax[1].plot(t, np.degrees(h["alpha_command"] - h["alpha"]), **style(c))
+            ax[2].plot(t, np.degrees(h["q"]), **style(c))
         for a, lab in zip(
             ax, ["alpha (deg)", "alpha error (deg)", "pitch rate (deg/s)"], strict=True
         ):
@@ -202,9 +317,9 @@ def figures(runs, out: Path):
         fig, ax = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
         ax[0].plot(t, np.degrees(h0["phi_command"]), "k--", label="command")
         for c, (t, h) in data.items():
-            ax[0].plot(t, np.degrees(h["phi"]), color=COLOURS[c], label=LABELS[c])
-            ax[1].plot(t, np.degrees(h["phi_command"] - h["phi"]), color=COLOURS[c])
-            ax[2].plot(t, np.degrees(h["beta"]), color=COLOURS[c])
+            ax[0].plot(t, np.degrees(h["phi"]), **style(c), label=label(cfg, c))
+            ax[1].plot(t, np.degrees(h["phi_command"] - h["phi"]), **style(c))
+            ax[2].plot(t, np.degrees(h["beta"]), **style(c))
         for a, lab in zip(
             ax, ["bank angle (deg)", "bank error (deg)", "sideslip (deg)"], strict=True
         ):
@@ -218,10 +333,10 @@ def figures(runs, out: Path):
         fig, ax = plt.subplots(3, 2, figsize=(11, 8), sharex=True)
         for c, (t, h) in data.items():
             for k, lab in enumerate(["roll demand d_ail", "pitch demand d_e", "yaw demand d_rud"]):
-                ax[k, 0].plot(t, np.degrees(h["demand"][:, k]), color=COLOURS[c], label=LABELS[c])
+                ax[k, 0].plot(t, np.degrees(h["demand"][:, k]), **style(c), label=label(cfg, c))
                 ax[k, 0].set_ylabel(f"{lab} (deg)")
             for k, lab in enumerate(["left elevon", "right elevon", "rudder"]):
-                ax[k, 1].plot(t, np.degrees(h["surfaces"][:, k]), color=COLOURS[c])
+                ax[k, 1].plot(t, np.degrees(h["surfaces"][:, k]), **style(c))
                 ax[k, 1].set_ylabel(f"{lab} (deg)")
         for a in ax.ravel():
             a.grid(alpha=0.3)
@@ -266,9 +381,10 @@ if __name__ == "__main__":
     cfg = load_landing_config(a.config, a.set)
     runs = fly(cfg, a.t_final or cfg.scenario.t_final_s)
     _, text = write_tables(cfg, runs, out)
+    text += "\n" + adaptation_table(cfg, runs, out)
     # The tables reproduce bit for bit on a CPU of the same instruction set (cpu_isa).
     provenance = {"cpu_isa": cpu_isa(), "packages": package_versions()}
     (out / "provenance.json").write_text(json.dumps(provenance, indent=2) + "\n")
-    figures(runs, out)
+    figures(cfg, runs, out)
     print(text)
     print(design_check(cfg, out))

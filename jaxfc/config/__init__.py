@@ -88,3 +88,4 @@ from ._landing import RectangularProjectionSection as RectangularProjectionSecti
 from ._landing import QuadraticSection as QuadraticSection
 from ._landing import ReferenceSection as ReferenceSection
 from ._landing import ScenarioSection as ScenarioSection
+from ._landing import TwinSection as TwinSection

@@ -13,6 +13,7 @@ from pydantic import Field, model_validator
 
 from ..adaptation._barrier import BarrierLaw
 from ..adaptation._base import AbstractUpdateLaw
+from ..adaptation._frozen import FrozenGains
 from ..adaptation._quadratic import QuadraticLaw
 from ..adaptation._rectangular import RectangularProjectionLaw
 from ..analysis._trim import lateral_directional_model, short_period_model, trim
@@ -214,6 +215,15 @@ CONTROLLERS: tuple[str, ...] = tuple(ControllersSection.model_fields)
 quadratic (3.26), rectangular projection (4.40) and barrier Lyapunov (3.58)."""
 
 
+class TwinSection(StrictModel):
+    """A frozen-gain twin (``[twins.<name>]``): the autopilot of the update law
+    ``twin_of`` (one of :data:`CONTROLLERS`), the same design, reference models and initial
+    (design-point) gains, with its law wrapped in :class:`~jaxfc.adaptation.FrozenGains`
+    (``Theta' = 0``): adaptation switched off exactly."""
+
+    twin_of: str
+
+
 class LandingLimitsSection(StrictModel):
     alpha_deg: list[FiniteFloat] = [-10.0, 30.0]
     max_alpha_error_deg: PositiveFloat = 10.0
@@ -240,6 +250,12 @@ class LandingConfig(StrictModel):
     controllers: ControllersSection
     limits: LandingLimitsSection = LandingLimitsSection()
     cases: list[CaseSection] = [CaseSection(name="nominal")]
+    twins: dict[str, TwinSection] = {}
+
+    def controller_names(self) -> tuple[str, ...]:
+        """The autopilots :func:`build_landing` builds: the update laws
+        (:data:`CONTROLLERS`), then the frozen-gain twins (``twins``) in file order."""
+        return (*CONTROLLERS, *self.twins)
 
     def case(self, name: str) -> CaseSection:
         for c in self.cases:
@@ -295,6 +311,17 @@ def _check_rules(cfg: LandingConfig, source: str) -> None:
                     "<coefficient>_<effector> "
                     f"with an effector of {list(PERTURBATION_EFFECTORS)}, e.g. Cm_de"
                 ) from None
+    for name, twin in cfg.twins.items():
+        if name in CONTROLLERS:
+            raise ConfigError(
+                f"{source}: twins.{name}: the name of an update law; a twin needs a name of "
+                f"its own (not one of {list(CONTROLLERS)})"
+            )
+        if twin.twin_of not in CONTROLLERS:
+            raise ConfigError(
+                f"{source}: twins.{name}.twin_of = {twin.twin_of!r}: must name an update law "
+                f"of [controllers], one of {list(CONTROLLERS)}"
+            )
     bank, beta = cfg.reference.bank, cfg.reference.beta
     if np.isclose(bank.integral_pole_rad_s, beta.integral_pole_rad_s):
         raise ConfigError(
@@ -328,7 +355,11 @@ def _rates(values: list[float], n: int) -> jnp.ndarray:
 
 def _law_factory(cfg: LandingConfig, controller: str):
     """``(channel, design) -> update law`` for :meth:`RLVAdaptiveAutopilot.design`: the
-    controller's section builds it."""
+    controller's section builds it; a twin's law is its original's in
+    :class:`~jaxfc.adaptation.FrozenGains`."""
+    if controller in cfg.twins:
+        law = getattr(cfg.controllers, cfg.twins[controller].twin_of).law
+        return lambda channel, design: FrozenGains(law(channel, design))
     return getattr(cfg.controllers, controller).law
 
 
@@ -340,19 +371,23 @@ def build_landing(
     gusts: bool = True,
     design_vehicle: ReentryVehicle | None = None,
 ) -> LandingLoop:
-    """One closed loop: ``controller`` (one of :data:`CONTROLLERS`) on the vehicle of
-    ``case`` (its Table 4.1 perturbation), designed on the nominal vehicle's trim.
+    """One closed loop: ``controller`` (one of :data:`CONTROLLERS`, or a frozen-gain twin
+    of ``cfg.twins``) on the vehicle of ``case`` (its Table 4.1 perturbation), designed on
+    the nominal vehicle's trim.
 
     Args:
         cfg: the validated config.
-        controller: ``"quadratic"``, ``"rectangular_projection"`` or ``"barrier"``.
+        controller: ``"quadratic"``, ``"rectangular_projection"``, ``"barrier"`` or the
+            name of a twin (:meth:`LandingConfig.controller_names`).
         case: a case name of ``cfg.cases``.
         gusts: False drops the configured gusts.
         design_vehicle: the vehicle the autopilot is designed on (default: the nominal
             one from ``cfg.scenario.vehicle``).
     """
-    if controller not in CONTROLLERS:
-        raise ConfigError(f"controller = {controller!r}: must be one of {list(CONTROLLERS)}")
+    if controller not in cfg.controller_names():
+        raise ConfigError(
+            f"controller = {controller!r}: must be one of {list(cfg.controller_names())}"
+        )
     nominal = design_vehicle or _vehicle(str(resolve_vehicle_path(cfg.scenario.vehicle)))
     design_plant = RLVPlant.icao(nominal)
     point = trim(design_plant, cfg.design.altitude_m, cfg.design.airspeed_m_s)

@@ -328,6 +328,8 @@ class LandingKind(LoopKind):
 
     def base_hash(self, base):
         d = self.base_dict(base)
+        # A study flies update laws only (study.controllers), never the frozen-gain twins.
+        d.pop("twins", None)
         vehicle = Path(base.scenario.vehicle)
         d["scenario"] = {**d["scenario"], "vehicle": vehicle.name}
         h = hashlib.sha256(json.dumps(d, sort_keys=True).encode())
