@@ -155,7 +155,9 @@ def adaptation_table(cfg, runs, out: Path) -> str:
     adaptation removes) for the tracking IAE (the loop's ``tracking_iae``: the integral of
     ``|alpha_c - alpha| + |phi_c - phi| + |beta|``), beside the steady bank error and the
     max alpha error. A case either of the pair does not fly to the end is n/a, with both
-    failure times."""
+    failure times. Without twins in the config, nothing is written."""
+    if not cfg.twins:
+        return ""
     rows = []
     for twin, section in cfg.twins.items():
         law = section.twin_of
