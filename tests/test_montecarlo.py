@@ -610,6 +610,91 @@ def test_two_jax_distributed_processes_fill_one_store_as_one_process_does(tmp_pa
         assert [t["compiles"] for t in timing.values()] == [1]
 
 
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("localhost", 0))
+        return s.getsockname()[1]
+
+
+def test_a_killed_jax_distributed_process_is_resumed_and_nothing_is_flown_twice(
+    tmp_path, reference
+):
+    """Two ``JAXFC_DISTRIBUTED=1`` processes over eight chunks; process 1 is killed
+    (``SIGKILL``) after its first chunk. With ``JAXFC_DISTRIBUTED_HEARTBEAT_S=5`` JAX's
+    coordinator (in process 0) declares it dead after 5 s and aborts process 0, whether it
+    is still flying or waiting for process 1 at shutdown. The two processes started again
+    with ``--resume`` complete the store: every chunk file written before is left as it
+    was (same inode and modification time: nothing flown twice), and the cases are the
+    uninterrupted one-process study's, bit for bit."""
+    _, ref = reference
+    study = _study(tmp_path, name="dist_killed", cases=16, chunk=2)
+    out = tmp_path / "out"
+    folder = out / "dist_killed"
+    results = folder / "results"
+
+    def start(k, port, *extra):
+        env = dict(
+            os.environ,
+            JAXFC_DISTRIBUTED="1",
+            JAXFC_DISTRIBUTED_HEARTBEAT_S="5",
+            JAX_PLATFORMS="cpu",
+            JAX_COORDINATOR_ADDRESS=f"localhost:{port}",
+            JAX_NUM_PROCESSES="2",
+            JAX_PROCESS_ID=str(k),
+        )
+        cmd = [sys.executable, "-m", "jaxfc", "mc", str(study), *SHORT, "--out", str(out)]
+        return subprocess.Popen(
+            [*cmd, "--devices", "1", *extra],
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            start_new_session=True,
+        )
+
+    port = _free_port()
+    first, second = start(0, port), start(1, port)
+    deadline = time.time() + 240
+    while time.time() < deadline and not list(results.glob("*/chunk-000001.parquet")):
+        time.sleep(0.01)
+    os.killpg(second.pid, signal.SIGKILL)
+    second.communicate()
+    t_kill = time.time()
+    _, stderr = first.communicate(timeout=120)
+    assert time.time() - t_kill < 60, "process 0 should end within the heartbeat timeout"
+    assert first.returncode in (0, -signal.SIGABRT), stderr[-3000:]
+    before = {p.name: (p.stat().st_ino, p.stat().st_mtime_ns) for p in results.glob("*/*.parquet")}
+    odd = sorted(n for n in before if int(n[6:12]) % 2)
+    assert 1 <= len(odd) < 4, f"the kill should land mid-share (process 1 wrote {odd})"
+    assert not (folder / "report.md").exists()
+    port = _free_port()
+    resumed = [start(k, port, "--resume") for k in range(2)]
+    for p in resumed:
+        _, stderr = p.communicate(timeout=300)
+        assert p.returncode == 0, stderr[-3000:]
+    after = {p.name: (p.stat().st_ino, p.stat().st_mtime_ns) for p in results.glob("*/*.parquet")}
+    assert sorted(after) == [f"chunk-{j:06d}.parquet" for j in range(8)]
+    assert {n: after[n] for n in before} == before  # none re-flown or rewritten
+    t = _table(folder)
+    assert list(t["case"]) == list(range(16)) and set(t["status"]) == {"OK"}
+    _assert_same({k: v[:8] for k, v in t.items()}, ref)  # case i is case i of any study
+    assert (folder / "report.md").is_file()
+
+
+def test_the_distributed_heartbeat_timeout_comes_from_the_environment_and_is_checked():
+    from jaxfc.studies import distributed_timeouts
+
+    assert distributed_timeouts({}) == {}
+    assert distributed_timeouts({"JAXFC_DISTRIBUTED_HEARTBEAT_S": "7"}) == {
+        "heartbeat_timeout_seconds": 7
+    }
+    for bad, rule in (("0", "must be at least 1"), ("2.5", "must be a whole number")):
+        with pytest.raises(ConfigError, match=f"JAXFC_DISTRIBUTED_HEARTBEAT_S = .*{rule}"):
+            distributed_timeouts({"JAXFC_DISTRIBUTED_HEARTBEAT_S": bad})
+
+
 def test_rerun_reproduces_a_default_study_case_at_a_real_chunk_size(tmp_path):
     """The default study's loop (flexible vehicle, 100 s) stored from a chunk of 256: a
     case flown alone differs from it in the fifth digit (the generated code, and so the

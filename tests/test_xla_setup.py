@@ -68,3 +68,28 @@ def test_cpu_isa_names_the_widest_vector_extension_and_fma():
     isas = [cpu_isa(text).split("-", 1)[1] for text in (avx512, avx2, old)]
     assert isas == ["avx512f-fma", "avx2-fma", "sse4_2"]
     assert cpu_isa("no flags here") == cpu_isa("no flags here").split("-")[0]
+
+
+def test_portable_bits_cap_the_isa_once_and_a_users_cap_wins(monkeypatch):
+    monkeypatch.setattr(xla_setup, "_backend_started", lambda: False)  # as at import
+    flags = "--xla_force_host_platform_device_count=2"
+    got = xla_setup.with_portable_bits(flags)
+    assert got == f"{flags} --xla_cpu_max_isa=SSE4_2"
+    assert xla_setup.max_isa(got) == "SSE4_2" and xla_setup.max_isa(flags) is None
+    assert xla_setup.with_portable_bits(got) == got
+    assert xla_setup.with_portable_bits("--xla_cpu_max_isa=AVX") == "--xla_cpu_max_isa=AVX"
+    env = {"JAXFC_PORTABLE_BITS": "1", "JAXFC_XLA_DEFAULTS": "0"}
+    xla_setup.configure(env)  # independent of the loop option's opt-out
+    assert env["XLA_FLAGS"] == "--xla_cpu_max_isa=SSE4_2"
+    env = {"JAXFC_PORTABLE_BITS": "0", "JAXFC_XLA_DEFAULTS": "0"}
+    xla_setup.configure(env)
+    assert "XLA_FLAGS" not in env
+
+
+def test_a_bad_portable_bits_value_is_named():
+    with pytest.raises(ValueError, match=r"JAXFC_PORTABLE_BITS = 'yes': must be 1"):
+        xla_setup.portable_requested({"JAXFC_PORTABLE_BITS": "yes"})
+    env = {"JAXFC_PORTABLE_BITS": "yes", "JAXFC_XLA_DEFAULTS": "0"}
+    with pytest.warns(UserWarning, match="JAXFC_PORTABLE_BITS = 'yes'"):
+        xla_setup.configure(env)
+    assert "XLA_FLAGS" not in env

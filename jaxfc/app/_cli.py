@@ -99,6 +99,8 @@ def _cmd_mc(args) -> int:
 
     path = Path(args.study) if args.study else PROJECT_CONFIGS.joinpath(*DEFAULT_STUDY)
     share = job_array_share(args.process_id, args.num_processes)  # refused before JAX starts
+    if args.portable_bits:
+        _portable_bits()
     _use_cpu_cores(args.devices)
     process_id, num_processes = share or (None, None)
     folder = run_study(
@@ -123,14 +125,40 @@ def _cmd_mc(args) -> int:
     return 0
 
 
+def _portable_bits() -> None:
+    """``--portable-bits``: cap XLA's CPU code at SSE4.2 (:mod:`jaxfc.xla_setup`)."""
+    from .. import xla_setup
+
+    try:
+        xla_setup.use_portable_bits()
+    except RuntimeError as err:
+        raise ConfigError(f"--portable-bits: {err}") from None
+
+
 def _cmd_rerun(args) -> int:
+    import os
+
+    from .. import xla_setup
+    from ..studies._montecarlo import cpu_code, describe_cpu_code
     from ..studies._rerun import reproduction_summary, rerun_case
 
     study_json = Path(args.study) / "study.json"
+    stored = None
     if study_json.is_file():  # as many devices as the study was sharded over
-        _use_cpu_cores(len(json.loads(study_json.read_text()).get("devices", [])) or None)
+        meta = json.loads(study_json.read_text())
+        stored = meta.get("cpu", {}).get("xla_cpu_max_isa")
+        # The study's own CPU code, unless JAXFC_PORTABLE_BITS or XLA_FLAGS choose one.
+        chosen = xla_setup.PORTABLE_ENV in os.environ or xla_setup.max_isa() is not None
+        if stored == xla_setup.PORTABLE_ISA and not chosen:
+            _portable_bits()
+        _use_cpu_cores(len(meta.get("devices", [])) or None)
     folder, diffs = rerun_case(args.study, args.case, args.controller)
+    now = cpu_code()["xla_cpu_max_isa"]
     print(f"wrote {folder}")
+    print(f"  CPU code: re-flown with {describe_cpu_code(now)}")
+    print(f"            the study was flown with {describe_cpu_code(stored)}")
+    if now != stored:
+        print("  (a case's float32 bits depend on it: expect differences in the last digits)")
     for k, v in diffs.items():
         print(f"  {k:24s} stored {v[0]:.6g}  re-flown {v[1]:.6g}")
     if diffs:
@@ -257,13 +285,24 @@ def main(argv: list[str] | None = None) -> int:
         help="job array: the number of processes P (default: JAXFC_NUM_PROCESSES, or "
         "SLURM_ARRAY_TASK_COUNT)",
     )
+    p_mc.add_argument(
+        "--portable-bits",
+        action="store_true",
+        help="compile the CPU code without AVX and FMA (XLA's --xla_cpu_max_isa=SSE4_2, as "
+        "JAXFC_PORTABLE_BITS=1 does): a case's bits then do not depend on the batch width, "
+        "at about 1.7x the flight time; recorded in study.json, and --resume keeps to it",
+    )
     p_rerun = argparse.ArgumentParser(
         prog="jaxfc mc rerun",
         description="Re-fly one case of a study with full time histories and figures, and "
         "compare its metrics with the stored ones. The stored chunk holding the case is "
         "verified first; a damaged one is refused, naming it.",
     )
-    p_rerun.add_argument("study", help="study folder")
+    p_rerun.add_argument(
+        "study",
+        help="study folder (re-flown with the CPU code it records: portable bits or not, "
+        "unless JAXFC_PORTABLE_BITS or XLA_FLAGS choose)",
+    )
     p_rerun.add_argument("--case", type=int, required=True)
     p_rerun.add_argument("--controller", default=None, help="controller label (default: all)")
     p_worst = argparse.ArgumentParser(

@@ -106,6 +106,11 @@ from ._loop_kinds import LoopKind as LoopKind
 from ._loop_kinds import PITCH as PITCH
 from ._loop_kinds import PitchKind as PitchKind
 from ._montecarlo import ChunkRunner as ChunkRunner
+from ._montecarlo import check_cpu_code as check_cpu_code
+from ._montecarlo import cpu_code as cpu_code
+from ._montecarlo import describe_cpu_code as describe_cpu_code
+from ._montecarlo import distributed_timeouts as distributed_timeouts
+from ._montecarlo import HEARTBEAT_ENV as HEARTBEAT_ENV
 from ._montecarlo import job_array_share as job_array_share
 from ._montecarlo import MIN_BATCH as MIN_BATCH
 from ._montecarlo import run_study as run_study

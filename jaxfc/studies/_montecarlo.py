@@ -43,8 +43,17 @@ Across hosts. Run the same command on every host after ``jax.distributed.initial
 (jaxfc calls it when ``JAXFC_DISTRIBUTED=1``, with ``JAX_NUM_PROCESSES`` and
 ``JAX_PROCESS_ID`` when set; JAX reads ``JAX_COORDINATOR_ADDRESS``); process ``k`` of
 ``P`` takes chunks ``k, k + P, ...`` and writes them into the same (shared) study folder.
-The processes of one run share the folder's lock (:func:`jaxfc.studies.run_id`). A job
-array does the same without a coordinator (:func:`job_array_share`).
+The processes of one run share the folder's lock (:func:`jaxfc.studies.run_id`). A process
+that dies is declared dead by JAX's coordinator after ``JAXFC_DISTRIBUTED_HEARTBEAT_S``
+seconds without a heartbeat (:func:`distributed_timeouts`), which then aborts the others;
+the chunks finished are kept and the processes started again with ``--resume`` fly the
+rest. A job array does the same without a coordinator (:func:`job_array_share`).
+
+CPU code. ``study.json`` records how the CPU code was compiled (:func:`cpu_code`: the
+machine's instruction set and ``xla_cpu_max_isa``, which ``JAXFC_PORTABLE_BITS=1`` caps
+at SSE4.2 so that a case's bits do not depend on the batch width; :mod:`jaxfc.xla_setup`),
+and ``--resume`` refuses to mix chunks compiled with and without the cap
+(:func:`check_cpu_code`).
 
 Loop kinds. The same engine, store, lock, resume and report fly the launch vehicle's pitch
 loop and the HL-20's approach-and-landing loop: the study's base config says which
@@ -71,6 +80,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from tqdm import tqdm
 
 from .. import config as C
+from .. import xla_setup
 from ..analysis._margins import loop_matrices
 from ..loops._pitch_metrics import to_report_units
 from ..sim._simulate import BatchedSystem, simulate
@@ -79,7 +89,7 @@ from . import _study_config as S
 from ._dispersion import NOISE_STREAM, DispersionSpec, case_key, flight_key
 from ._frozen_margins import margin_columns, study_margin_times
 from ._loop_kinds import LoopKind, kind_of_config
-from ._runner import package_versions
+from ._runner import cpu_isa, package_versions
 from ._store import (
     StudyLock,
     quarantine,
@@ -310,6 +320,25 @@ def job_array_share(
     return k, n
 
 
+HEARTBEAT_ENV = "JAXFC_DISTRIBUTED_HEARTBEAT_S"
+
+
+def distributed_timeouts(environ=None) -> dict:
+    """Keyword arguments of ``jax.distributed.initialize`` that ``JAXFC_DISTRIBUTED=1``
+    passes from the environment: ``JAXFC_DISTRIBUTED_HEARTBEAT_S`` (a whole number of
+    seconds, at least 1) as ``heartbeat_timeout_seconds``, the time after which the
+    coordinator declares a silent process dead and ends the run (JAX's default: 100 s).
+    Empty when it is not set; a bad value raises :class:`~jaxfc.config.ConfigError`."""
+    environ = os.environ if environ is None else environ
+    text = environ.get(HEARTBEAT_ENV)
+    if text is None or text == "":
+        return {}
+    seconds = _whole(HEARTBEAT_ENV, text)
+    if seconds < 1:
+        raise C.ConfigError(f"{HEARTBEAT_ENV} = {seconds}: must be at least 1 (seconds)")
+    return {"heartbeat_timeout_seconds": seconds}
+
+
 def _process_share(job_array: tuple[int, int] | None):
     if job_array is not None:
         return job_array
@@ -320,6 +349,7 @@ def _process_share(job_array: tuple[int, int] | None):
         jax.distributed.initialize(
             num_processes=int(env["JAX_NUM_PROCESSES"]) if "JAX_NUM_PROCESSES" in env else None,
             process_id=int(env["JAX_PROCESS_ID"]) if "JAX_PROCESS_ID" in env else None,
+            **distributed_timeouts(),
         )
     return jax.process_index(), jax.process_count()
 
@@ -385,6 +415,7 @@ def _run_locked(study, base, controllers, spec, digest, folder, resume, progress
                 f"study's cases are flown in one precision): resume with "
                 f"run.precision={flown}, or start a new study (another --out or study.name)"
             )
+        check_cpu_code(old, folder)
         if old["hash"] != digest:
             raise C.ConfigError(
                 f"{folder} was made by a different study (hash {old['hash']}, this one "
@@ -413,6 +444,7 @@ def _run_locked(study, base, controllers, spec, digest, folder, resume, progress
         "dispersions": spec.summary(),
         "versions": package_versions(),
         "devices": [str(d) for d in jax.devices()],
+        "cpu": cpu_code(),
         "store": store_meta(),
     }
     if not meta_path.is_file():
@@ -478,6 +510,53 @@ def _run_locked(study, base, controllers, spec, digest, folder, resume, progress
         old = json.loads(log.read_text()) if log.is_file() else []
         text = json.dumps(old + [timings], indent=2)
         write_atomic(log, lambda tmp: tmp.write_text(text), "timings")
+
+
+def cpu_code() -> dict:
+    """How this process's CPU code is compiled, as ``study.json`` records it: ``isa``
+    (:func:`~jaxfc.studies.cpu_isa`, the machine's) and ``xla_cpu_max_isa`` (the cap
+    ``JAXFC_PORTABLE_BITS=1`` sets, ``"SSE4_2"``; ``None`` when uncapped). A bad
+    ``JAXFC_PORTABLE_BITS``, or one set after JAX started, raises
+    :class:`~jaxfc.config.ConfigError`."""
+    try:
+        portable = xla_setup.portable_requested()
+    except ValueError as err:
+        raise C.ConfigError(str(err)) from None
+    cap = xla_setup.max_isa()
+    if portable and cap is None:
+        raise C.ConfigError(
+            f"{xla_setup.PORTABLE_ENV}=1, but XLA_FLAGS has no --xla_cpu_max_isa: JAX "
+            "started its backend before jaxfc could set it (import jaxfc first)"
+        )
+    return {"isa": cpu_isa(), "xla_cpu_max_isa": cap}
+
+
+def describe_cpu_code(cap: str | None) -> str:
+    """``xla_cpu_max_isa`` ``cap`` in words, with the setting that gives it."""
+    if cap is None:
+        return f"xla_cpu_max_isa not set (the CPU's own instructions; {xla_setup.PORTABLE_ENV}=0)"
+    if cap == xla_setup.PORTABLE_ISA:
+        return f"xla_cpu_max_isa = {cap} (portable bits, {xla_setup.PORTABLE_ENV}=1)"
+    return f"xla_cpu_max_isa = {cap} (from XLA_FLAGS)"
+
+
+def check_cpu_code(meta: dict, folder) -> None:
+    """Refuse to add to the study in ``folder`` (its ``study.json`` ``meta``) chunks
+    compiled with another ``xla_cpu_max_isa`` than its finished ones: a case's float32
+    bits depend on it (a store without the record was flown uncapped)."""
+    stored = meta.get("cpu", {}).get("xla_cpu_max_isa")
+    now = cpu_code()["xla_cpu_max_isa"]
+    if stored != now:
+        want = (
+            f"{xla_setup.PORTABLE_ENV}=1 (or --portable-bits)"
+            if stored == xla_setup.PORTABLE_ISA
+            else f"{xla_setup.PORTABLE_ENV}=0 and without --portable-bits"
+        )
+        raise C.ConfigError(
+            f"--resume: {folder} was flown with {describe_cpu_code(stored)}; this process "
+            f"compiles with {describe_cpu_code(now)}. A case's float32 bits depend on it, "
+            f"so a study is flown with one setting: resume with {want}, or start a new study (another --out or study.name)"
+        )
 
 
 def study_complete(folder) -> bool:
