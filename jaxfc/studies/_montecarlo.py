@@ -555,7 +555,8 @@ def check_cpu_code(meta: dict, folder) -> None:
         raise C.ConfigError(
             f"--resume: {folder} was flown with {describe_cpu_code(stored)}; this process "
             f"compiles with {describe_cpu_code(now)}. A case's float32 bits depend on it, "
-            f"so a study is flown with one setting: resume with {want}, or start a new study (another --out or study.name)"
+            f"so a study is flown with one setting: resume with {want}, or start a new "
+            "study (another --out or study.name)"
         )
 
 
