@@ -20,7 +20,7 @@ import pytest
 from test_montecarlo import SHORT, _assert_same, _study, _table
 
 from jaxfc.app import main
-from jaxfc.config import config_hash
+from jaxfc.config import ConfigError, config_hash
 from jaxfc.studies import ChunkRunner, StoreError, StudyLock, check_store, read_results
 from jaxfc.studies import _montecarlo as M
 from jaxfc.studies import _store as store
@@ -366,3 +366,49 @@ def test_a_float64_study_builds_and_traces_in_float64_and_cannot_resume_a_float3
     with runner.precision():
         out = jax.eval_shape(runner._chunk, runner.loop, jnp.arange(8, dtype=jnp.int32))
     assert {str(x.dtype) for x in jax.tree_util.tree_leaves(out)} == {"float64", "int32"}
+
+
+@pytest.mark.skipif(
+    "xla_cpu_max_isa" in os.environ.get("XLA_FLAGS", ""), reason="this process caps the ISA"
+)
+def test_a_study_records_its_cpu_code_and_resume_refuses_to_mix_it(
+    reference, tmp_path, capsys, monkeypatch
+):
+    """``study.json`` records the CPU code (the machine's ISA, XLA's ``xla_cpu_max_isa``);
+    a resume compiled with the other setting (portable bits or not) is refused, naming
+    both, and leaves the store as it was; a matching one goes on."""
+    from jaxfc.studies import cpu_code_summary, cpu_isa
+
+    ref, _ = reference
+    meta = json.loads((ref / "study.json").read_text())
+    assert meta["cpu"] == {"isa": cpu_isa(), "xla_cpu_max_isa": None}
+    study = _study(tmp_path, name="s", cases=8, chunk=2)
+    resume = ("mc", study, *SHORT, "--out", tmp_path / "out", "--resume")
+    folder = _copy(ref, tmp_path)
+    meta["cpu"]["xla_cpu_max_isa"] = "SSE4_2"  # as if flown with JAXFC_PORTABLE_BITS=1
+    (folder / "study.json").write_text(json.dumps(meta))
+    rc, err = _cli(capsys, *resume)
+    assert rc == 2 and "flown with xla_cpu_max_isa = SSE4_2 (portable bits" in err
+    assert "compiles with xla_cpu_max_isa not set" in err
+    assert "resume with JAXFC_PORTABLE_BITS=1 (or --portable-bits)" in err
+    rc, err = _cli(capsys, *resume, "--portable-bits")  # too late: JAX runs in this process
+    assert rc == 2 and "--portable-bits: portable bits" in err and "before JAX starts" in err
+    assert _files(folder / "results") == _files(ref / "results")
+    # The same process as if started with JAXFC_PORTABLE_BITS=1.
+    monkeypatch.setenv("JAXFC_PORTABLE_BITS", "1")
+    with pytest.raises(ConfigError, match="JAX started its backend before jaxfc could set it"):
+        M.cpu_code()
+    monkeypatch.setenv("XLA_FLAGS", os.environ.get("XLA_FLAGS", "") + " --xla_cpu_max_isa=SSE4_2")
+    assert M.run_study(study, tmp_path / "out", SHORT, resume=True, progress=False) == folder
+    shutil.copy(ref / "study.json", folder / "study.json")  # flown uncapped
+    rc, err = _cli(capsys, *resume)
+    assert rc == 2 and "flown with xla_cpu_max_isa not set" in err
+    assert "compiles with xla_cpu_max_isa = SSE4_2" in err
+    assert "resume with JAXFC_PORTABLE_BITS=0 and without --portable-bits" in err
+    monkeypatch.setenv("JAXFC_PORTABLE_BITS", "maybe")
+    rc, err = _cli(capsys, *resume)
+    assert rc == 2 and "JAXFC_PORTABLE_BITS = 'maybe': must be 1 (portable bits) or 0" in err
+    # What jaxfc mc rerun prints about it.
+    assert "they differ" in cpu_code_summary("SSE4_2", None)
+    same = cpu_code_summary("SSE4_2", "SSE4_2")
+    assert "they differ" not in same and same.count("xla_cpu_max_isa = SSE4_2") == 2

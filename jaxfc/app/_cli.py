@@ -139,7 +139,7 @@ def _cmd_rerun(args) -> int:
     import os
 
     from .. import xla_setup
-    from ..studies._montecarlo import cpu_code, describe_cpu_code
+    from ..studies._montecarlo import cpu_code, cpu_code_summary
     from ..studies._rerun import reproduction_summary, rerun_case
 
     study_json = Path(args.study) / "study.json"
@@ -150,15 +150,14 @@ def _cmd_rerun(args) -> int:
         # The study's own CPU code, unless JAXFC_PORTABLE_BITS or XLA_FLAGS choose one.
         chosen = xla_setup.PORTABLE_ENV in os.environ or xla_setup.max_isa() is not None
         if stored == xla_setup.PORTABLE_ISA and not chosen:
-            _portable_bits()
+            try:
+                xla_setup.use_portable_bits()
+            except RuntimeError:  # JAX already runs (called from Python): said below
+                pass
         _use_cpu_cores(len(meta.get("devices", [])) or None)
     folder, diffs = rerun_case(args.study, args.case, args.controller)
-    now = cpu_code()["xla_cpu_max_isa"]
     print(f"wrote {folder}")
-    print(f"  CPU code: re-flown with {describe_cpu_code(now)}")
-    print(f"            the study was flown with {describe_cpu_code(stored)}")
-    if now != stored:
-        print("  (a case's float32 bits depend on it: expect differences in the last digits)")
+    print(cpu_code_summary(stored, cpu_code()["xla_cpu_max_isa"]))
     for k, v in diffs.items():
         print(f"  {k:24s} stored {v[0]:.6g}  re-flown {v[1]:.6g}")
     if diffs:

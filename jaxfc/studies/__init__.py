@@ -108,6 +108,7 @@ from ._loop_kinds import PitchKind as PitchKind
 from ._montecarlo import ChunkRunner as ChunkRunner
 from ._montecarlo import check_cpu_code as check_cpu_code
 from ._montecarlo import cpu_code as cpu_code
+from ._montecarlo import cpu_code_summary as cpu_code_summary
 from ._montecarlo import describe_cpu_code as describe_cpu_code
 from ._montecarlo import distributed_timeouts as distributed_timeouts
 from ._montecarlo import HEARTBEAT_ENV as HEARTBEAT_ENV

@@ -540,6 +540,21 @@ def describe_cpu_code(cap: str | None) -> str:
     return f"xla_cpu_max_isa = {cap} (from XLA_FLAGS)"
 
 
+def cpu_code_summary(stored: str | None, now: str | None) -> str:
+    """What ``jaxfc mc rerun`` prints about the CPU code: the ``xla_cpu_max_isa`` it
+    flew with (``now``) and the one the study was flown with (``stored``)."""
+    lines = [
+        f"  CPU code: re-flown with {describe_cpu_code(now)}",
+        f"            the study was flown with {describe_cpu_code(stored)}",
+    ]
+    if now != stored:
+        lines.append(
+            "  they differ, and a case's float32 bits depend on it: expect differences in "
+            "the last digits (run the rerun from a shell: it takes the study's setting)"
+        )
+    return "\n".join(lines)
+
+
 def check_cpu_code(meta: dict, folder) -> None:
     """Refuse to add to the study in ``folder`` (its ``study.json`` ``meta``) chunks
     compiled with another ``xla_cpu_max_isa`` than its finished ones: a case's float32
