@@ -11,8 +11,8 @@ widest chunk, and the groups of widths whose metrics are the same bit for bit.
 
     python benchmarks/bench_batch_width.py [--case 16] [--widths 1 8 16 24 32 48 100 512]
 
-With ``XLA_FLAGS=--xla_cpu_max_isa=SSE4_2`` (no AVX, no FMA) every width gives the same
-bits.
+With ``XLA_FLAGS=--xla_cpu_max_isa=SSE4_2`` (no AVX, no FMA; ``JAXFC_PORTABLE_BITS=1``
+sets it) every width gives the same bits.
 """
 
 import argparse

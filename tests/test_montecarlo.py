@@ -683,16 +683,20 @@ def test_a_killed_jax_distributed_process_is_resumed_and_nothing_is_flown_twice(
     assert (folder / "report.md").is_file()
 
 
-def test_the_distributed_heartbeat_timeout_comes_from_the_environment_and_is_checked():
+def test_the_distributed_timeouts_come_from_the_environment_and_are_checked():
     from jaxfc.studies import distributed_timeouts
 
     assert distributed_timeouts({}) == {}
     assert distributed_timeouts({"JAXFC_DISTRIBUTED_HEARTBEAT_S": "7"}) == {
         "heartbeat_timeout_seconds": 7
     }
-    for bad, rule in (("0", "must be at least 1"), ("2.5", "must be a whole number")):
-        with pytest.raises(ConfigError, match=f"JAXFC_DISTRIBUTED_HEARTBEAT_S = .*{rule}"):
-            distributed_timeouts({"JAXFC_DISTRIBUTED_HEARTBEAT_S": bad})
+    assert distributed_timeouts({"JAXFC_DISTRIBUTED_SHUTDOWN_S": "900"}) == {
+        "shutdown_timeout_seconds": 900
+    }
+    for var in ("JAXFC_DISTRIBUTED_HEARTBEAT_S", "JAXFC_DISTRIBUTED_SHUTDOWN_S"):
+        for bad, rule in (("0", "must be at least 1"), ("2.5", "must be a whole number")):
+            with pytest.raises(ConfigError, match=f"{var} = .*{rule}"):
+                distributed_timeouts({var: bad})
 
 
 def test_rerun_reproduces_a_default_study_case_at_a_real_chunk_size(tmp_path):

@@ -112,6 +112,7 @@ from ._montecarlo import cpu_code_summary as cpu_code_summary
 from ._montecarlo import describe_cpu_code as describe_cpu_code
 from ._montecarlo import distributed_timeouts as distributed_timeouts
 from ._montecarlo import HEARTBEAT_ENV as HEARTBEAT_ENV
+from ._montecarlo import SHUTDOWN_ENV as SHUTDOWN_ENV
 from ._montecarlo import job_array_share as job_array_share
 from ._montecarlo import MIN_BATCH as MIN_BATCH
 from ._montecarlo import run_study as run_study

@@ -321,22 +321,32 @@ def job_array_share(
 
 
 HEARTBEAT_ENV = "JAXFC_DISTRIBUTED_HEARTBEAT_S"
+SHUTDOWN_ENV = "JAXFC_DISTRIBUTED_SHUTDOWN_S"
+_TIMEOUTS = {
+    HEARTBEAT_ENV: "heartbeat_timeout_seconds",
+    SHUTDOWN_ENV: "shutdown_timeout_seconds",
+}
 
 
 def distributed_timeouts(environ=None) -> dict:
     """Keyword arguments of ``jax.distributed.initialize`` that ``JAXFC_DISTRIBUTED=1``
-    passes from the environment: ``JAXFC_DISTRIBUTED_HEARTBEAT_S`` (a whole number of
-    seconds, at least 1) as ``heartbeat_timeout_seconds``, the time after which the
-    coordinator declares a silent process dead and ends the run (JAX's default: 100 s).
-    Empty when it is not set; a bad value raises :class:`~jaxfc.config.ConfigError`."""
+    passes from the environment, each a whole number of seconds, at least 1:
+    ``JAXFC_DISTRIBUTED_HEARTBEAT_S`` as ``heartbeat_timeout_seconds``, the time after
+    which the coordinator declares a silent process dead and ends the run (JAX's default:
+    100 s), and ``JAXFC_DISTRIBUTED_SHUTDOWN_S`` as ``shutdown_timeout_seconds``, the time
+    a finished process waits at exit for the others to finish (JAX's default: 300 s).
+    Those not set are left to JAX; a bad value raises :class:`~jaxfc.config.ConfigError`."""
     environ = os.environ if environ is None else environ
-    text = environ.get(HEARTBEAT_ENV)
-    if text is None or text == "":
-        return {}
-    seconds = _whole(HEARTBEAT_ENV, text)
-    if seconds < 1:
-        raise C.ConfigError(f"{HEARTBEAT_ENV} = {seconds}: must be at least 1 (seconds)")
-    return {"heartbeat_timeout_seconds": seconds}
+    out = {}
+    for var, arg in _TIMEOUTS.items():
+        text = environ.get(var)
+        if text is None or text == "":
+            continue
+        seconds = _whole(var, text)
+        if seconds < 1:
+            raise C.ConfigError(f"{var} = {seconds}: must be at least 1 (seconds)")
+        out[arg] = seconds
+    return out
 
 
 def _process_share(job_array: tuple[int, int] | None):
