@@ -2,11 +2,12 @@
 
 * ``jaxfc run [CONFIG] [key=value ...]``: one closed-loop run -> a run folder. Without
   CONFIG, the embedded default run (``jaxfc/presets/default_run.toml``).
-* ``jaxfc mc [STUDY] [key=value ...] [--resume]``: a Monte Carlo dispersion study -> a
-  study folder with a Parquet results store and its report. Without STUDY, the default
-  study (``configs/studies/default.toml``). The study's base config picks the loop: a run
-  config flies the launch vehicle, a landing config (``[scenario]``, no ``[run]``) the
-  HL-20's approach and landing (``configs/studies/landing.toml``; :mod:`jaxfc.studies`).
+* ``jaxfc mc [STUDY] [key=value ...] [--resume] [--portable-bits]``: a Monte Carlo
+  dispersion study -> a study folder with a Parquet results store and its report.
+  Without STUDY, the default study (``configs/studies/default.toml``). The study's base
+  config picks the loop: a run config flies the launch vehicle, a landing config
+  (``[scenario]``, no ``[run]``) the HL-20's approach and landing
+  (``configs/studies/landing.toml``; :mod:`jaxfc.studies`).
   ``jaxfc report`` reads the loop kind from the study folder's ``study.json``.
 * ``jaxfc mc rerun STUDY_FOLDER --case N [--controller LABEL]``: re-fly one case of a
   study with full time histories and figures.
