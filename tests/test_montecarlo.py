@@ -661,9 +661,12 @@ def test_a_killed_jax_distributed_process_is_resumed_and_nothing_is_flown_twice(
         time.sleep(0.01)
     os.killpg(second.pid, signal.SIGKILL)
     second.communicate()
-    t_kill = time.time()
-    _, stderr = first.communicate(timeout=120)
-    assert time.time() - t_kill < 60, "process 0 should end within the heartbeat timeout"
+    try:  # JAX's default heartbeat timeout would keep it waiting for 100 s
+        _, stderr = first.communicate(timeout=90)
+    except subprocess.TimeoutExpired:
+        os.killpg(first.pid, signal.SIGKILL)
+        first.communicate()
+        pytest.fail("process 0 still ran 90 s after the kill: the 5 s heartbeat was not used")
     assert first.returncode in (0, -signal.SIGABRT), stderr[-3000:]
     before = {p.name: (p.stat().st_ino, p.stat().st_mtime_ns) for p in results.glob("*/*.parquet")}
     odd = sorted(n for n in before if int(n[6:12]) % 2)
