@@ -1,13 +1,12 @@
 """Portable bits (``JAXFC_PORTABLE_BITS=1``, ``jaxfc mc --portable-bits``): XLA's CPU code
 capped at SSE4.2, so a Monte Carlo case's float32 bits do not depend on its batch width.
 
-The default study's loop (flexible vehicle, adaptive PID with the BLF law, 100 s), case 0
+The default study's loop (flexible vehicle, gain-scheduled PID, 100 s), case 0
 flown alone (a chunk of 1, padded to the narrow batch of 8) and in a chunk of 24 (the
 wide vector code). Under default flags (this process) on an AVX2/FMA CPU its metrics
 differ between the two; with ``--portable-bits`` (a subprocess, run meanwhile: XLA reads
-its flags when JAX starts) they are the same bit for bit. The narrow default-flag program
-is the one ``test_montecarlo.py`` compiles for case 17 alone and in a chunk of 8, which
-the suite's persistent compilation cache may already hold.
+its flags when JAX starts) they are the same bit for bit. The gain-scheduled PID's chunk
+program is the cheapest of the default study's to compile (about 16 s of CPU each).
 """
 
 import json
@@ -33,7 +32,7 @@ from jaxfc.studies import (
 from jaxfc.vehicles import PROJECT_CONFIGS
 
 DEFAULT = PROJECT_CONFIGS / "studies" / "default.toml"
-LABEL = "Adaptive PID, BLF"
+LABEL = "Gain-scheduled PID"
 
 PROBE = """
 import sys
@@ -42,7 +41,7 @@ from jaxfc.app import main
 from jaxfc.studies import run_study
 
 path, out = sys.argv[1], sys.argv[2]
-overrides = ["study.controllers=['adaptive_barrier']", "study.envelope_cases=0"]
+overrides = ["study.controllers=['gain_scheduled_pid']", "study.envelope_cases=0"]
 wide = ["study.name='wide'", "study.cases=24", "study.chunk_size=24", *overrides]
 assert main(["mc", path, *wide, "--out", out, "--devices", "1", "--portable-bits"]) == 0
 run_study(path, out, ["study.name='one'", "study.cases=1", "study.chunk_size=1", *overrides])
