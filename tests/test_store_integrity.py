@@ -17,7 +17,10 @@ import sys
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
-from test_montecarlo import SHORT, _assert_same, _study, _table
+from stores import SHORT
+from stores import assert_same as _assert_same
+from stores import study as _study
+from stores import table as _table
 
 from jaxfc.app import main
 from jaxfc.config import ConfigError, config_hash
@@ -308,7 +311,7 @@ def test_run_precision_is_validated_and_hashed_and_the_default_hash_is_unchanged
     import hashlib
     from pathlib import Path
 
-    from test_montecarlo import BASE
+    from stores import BASE
 
     from jaxfc.config import ConfigError, load_config
 
