@@ -343,7 +343,7 @@ def _dispersion_study(cfg: TuneConfig, folder: Path, source: str, kind=PITCH) ->
     return S.parse_study(data, where, kind)
 
 
-def load_tuning(path: str | Path, overrides: list[str] | None = None):
+def load_tuning(path: str | Path, overrides: list[str] | None = None, edit=None):
     """``(tuning config, base config, dispersion study)``, all validated.
 
     The base config is a run config (:class:`~jaxfc.config.RunConfig`, the pitch loop) or
@@ -351,7 +351,9 @@ def load_tuning(path: str | Path, overrides: list[str] | None = None):
     (:func:`jaxfc.studies.kind_of_base`); :class:`~jaxfc.tuning.TuningKind` says what
     differs. Overrides of the tuning file's sections (:data:`TUNING_SECTIONS`) apply to
     it; any other (``run.*``, ``vehicle.*``, ``controller.*``, ``controllers.*``, ...) to
-    the base config, after the controller is taken from the controller set.
+    the base config, after the controller is taken from the controller set. ``edit``: a
+    function of the tuning file's mapping (after the overrides, before validation) that
+    returns the mapping to validate, for changes an override cannot say (removing a key).
     """
     from ._kinds import TUNING_KINDS
 
@@ -359,6 +361,8 @@ def load_tuning(path: str | Path, overrides: list[str] | None = None):
     own = [o for o in overrides or [] if o.split(".", 1)[0] in TUNING_SECTIONS]
     rest = [o for o in overrides or [] if o not in own]
     data = apply_overrides(data, own)
+    if edit is not None:
+        data = edit(data)
     # The base's loop kind (read from its sections, as a study reads it) says which
     # tunables and terms the file may name.
     base_name = data.get("tuning", {}).get("base") if isinstance(data.get("tuning"), dict) else None
