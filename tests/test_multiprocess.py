@@ -20,59 +20,16 @@ _assert_same = stores.assert_same
 reference = stores.reference
 
 
-def test_a_job_array_of_two_processes_fills_one_store_as_one_process_does(tmp_path, reference):
-    """Two processes started at once (``--process-id K --num-processes 2``, no
-    coordinator), each flying chunks K, K + 2, ... into one folder, leave the store one
-    process leaves, bit for bit; the process that completes the study writes the report."""
-    _, ref = reference
-    study = _study(tmp_path, name="array", cases=8, chunk=2)
-    out = tmp_path / "out"
-    procs = [
-        subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "jaxfc",
-                "mc",
-                str(study),
-                *SHORT,
-                "--out",
-                str(out),
-                "--devices",
-                "1",
-                "--process-id",
-                str(k),
-                "--num-processes",
-                "2",
-            ],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-        )
-        for k in range(2)
-    ]
-    outputs = [p.communicate(timeout=300) for p in procs]
-    for p, (_stdout, stderr) in zip(procs, outputs, strict=True):
-        assert p.returncode == 0, stderr
-    folder = out / "array"
-    _assert_same(_table(folder), ref)
-    assert (folder / "report.md").is_file()
-    assert "Incomplete study" not in (folder / "report.md").read_text()
-
-    for k in range(2):  # each process kept its own log and compiled once
-        (timing,) = json.loads((folder / f"timings.process-{k}.json").read_text())
-        assert [t["compiles"] for t in timing.values()] == [1]
-    assert any("wrote" in stdout for stdout, _ in outputs)
-
-
 def test_a_killed_job_array_process_resumes_its_share_and_nothing_is_flown_twice(
     tmp_path, reference
 ):
-    """Two job-array processes over eight chunks (process k flies chunks k, k + 2, ...);
-    process 1 is killed after its first chunk while process 0 completes its share. The
-    study is then incomplete and has no report. Process 1 resumed flies only its missing
-    chunks: every chunk file written before the kill is left as it was, the store is
-    complete, and its cases are the uninterrupted study's."""
+    """Two job-array processes started at once over eight chunks (``--process-id K
+    --num-processes 2``, no coordinator: process k flies chunks k, k + 2, ... into one
+    folder); process 1 is killed after its first chunk while process 0 completes its
+    share, with one compile. The study is then incomplete and has no report. Process 1
+    resumed flies only its missing chunks: every chunk file written before the kill is
+    left as it was, the store is complete, its cases are the one-process study's bit for
+    bit, and the process that completes it writes the report."""
     _, ref = reference
     study = _study(tmp_path, name="array_killed", cases=16, chunk=2)
     out = tmp_path / "out"
@@ -99,6 +56,8 @@ def test_a_killed_job_array_process_resumes_its_share_and_nothing_is_flown_twice
     assert {"chunk-000000.parquet", "chunk-000002.parquet"} <= set(before)
     assert 1 <= len(odd) < 4, f"the kill should land mid-share (process 1 wrote {odd})"
     assert not (folder / "report.md").exists()
+    (timing,) = json.loads((folder / "timings.process-0.json").read_text())
+    assert [t["compiles"] for t in timing.values()] == [1]
     resumed = subprocess.run(cmd(1, "--resume"), capture_output=True, text=True, timeout=300)
     assert resumed.returncode == 0, resumed.stderr
     after = {p.name: (p.stat().st_ino, p.stat().st_mtime_ns) for p in results.glob("*/*.parquet")}
@@ -108,6 +67,8 @@ def test_a_killed_job_array_process_resumes_its_share_and_nothing_is_flown_twice
     assert list(t["case"]) == list(range(16)) and set(t["status"]) == {"OK"}
     _assert_same({k: v[:8] for k, v in t.items()}, ref)  # case i is case i of any study
     assert (folder / "report.md").is_file()
+    assert "Incomplete study" not in (folder / "report.md").read_text()
+    assert "wrote" in resumed.stdout
 
 
 def test_job_array_numbers_come_from_flags_or_the_scheduler_and_are_checked(monkeypatch):
@@ -257,6 +218,8 @@ def test_a_killed_jax_distributed_process_is_resumed_and_nothing_is_flown_twice(
     assert list(t["case"]) == list(range(16)) and set(t["status"]) == {"OK"}
     _assert_same({k: v[:8] for k, v in t.items()}, ref)  # case i is case i of any study
     assert (folder / "report.md").is_file()
+    assert "Incomplete study" not in (folder / "report.md").read_text()
+    assert "wrote" in resumed.stdout
 
 
 def test_the_distributed_timeouts_come_from_the_environment_and_are_checked():
