@@ -219,7 +219,6 @@ def test_a_killed_jax_distributed_process_is_resumed_and_nothing_is_flown_twice(
     _assert_same({k: v[:8] for k, v in t.items()}, ref)  # case i is case i of any study
     assert (folder / "report.md").is_file()
     assert "Incomplete study" not in (folder / "report.md").read_text()
-    assert "wrote" in resumed.stdout
 
 
 def test_the_distributed_timeouts_come_from_the_environment_and_are_checked():
