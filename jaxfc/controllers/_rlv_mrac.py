@@ -41,6 +41,7 @@ design sets to zero and adaptation could only make drift.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from collections.abc import Callable
 
@@ -289,6 +290,28 @@ class RLVAdaptiveAutopilot(eqx.Module):
         (de,) = channel(self.longitudinal, state["longitudinal"], x_lon, commands[0])
         da, dr = channel(self.lateral, state["lateral"], x_lat, commands[1])
         return jnp.stack([da, de, dr])
+
+    def flight_constants(self) -> tuple[Float[Array, "3 3"], Float[Array, "6 6"]]:
+        """Both channels' ``P`` of ``A_m^T P + P A_m = -Q`` (the reference models are
+        time-invariant): solved once per flight, where the channels would otherwise solve
+        them at every vector-field evaluation (the lateral channel's 36x36 Kronecker
+        system is a LAPACK call, which keeps XLA from compiling the frame's loop into
+        one function)."""
+        return (
+            self.longitudinal.lyapunov_matrix(jnp.zeros(())),
+            self.lateral.lyapunov_matrix(jnp.zeros(())),
+        )
+
+    def with_constants(self, constants) -> RLVAdaptiveAutopilot:
+        """The autopilot with each channel's ``P`` from :meth:`flight_constants`."""
+        if constants is None:
+            return self
+        p_lon, p_lat = constants
+        return dataclasses.replace(
+            self,
+            longitudinal=dataclasses.replace(self.longitudinal, lyapunov=p_lon),
+            lateral=dataclasses.replace(self.lateral, lyapunov=p_lat),
+        )
 
     def derivative(self, t: Scalar, state, x_lon, x_lat, commands) -> PyTree[Array]:
         return {

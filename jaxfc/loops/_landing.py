@@ -43,6 +43,7 @@ of priority) and frozen; the rest of the batch flies on.
 
 from __future__ import annotations
 
+import dataclasses
 from typing import ClassVar
 
 import equinox as eqx
@@ -200,6 +201,15 @@ class LandingLoop(AbstractSystem):
             "controller": self.autopilot.init(x_lon, x_lat),
             "metrics": jnp.zeros(len(integral_metrics(self.metrics))),
         }
+
+    def flight_constants(self):
+        """The autopilot's Lyapunov matrices (:meth:`RLVAdaptiveAutopilot.flight_constants`)."""
+        return self.autopilot.flight_constants()
+
+    def with_constants(self, constants) -> LandingLoop:
+        if constants is None:
+            return self
+        return dataclasses.replace(self, autopilot=self.autopilot.with_constants(constants))
 
     def sample_noise(self, key, num_frames: int):
         del key  # full-state feedback without sensor noise (section 4.4)
