@@ -120,6 +120,46 @@ def test_lbfgs_runs_of_one_shape_share_a_program_and_each_minimises_its_own_obje
         np.testing.assert_allclose(np.asarray(z["p"]), [centre] * 3, atol=1e-4)
 
 
+def test_lbfgs_on_one_cpu_runs_its_step_op_by_op_and_takes_the_same_steps(monkeypatch):
+    """With one CPU (XLA's CPU pool then has one thread, which a compiled step would hold
+    while its callback runs the compiled objective) the step runs with jit off and calls
+    the objective from this thread; it is the same optax L-BFGS: the same iterates, line
+    searches and values."""
+    import threading
+
+    from jaxfc.tuning import _optimise
+
+    threads = set()
+    vg = _toy(_rosenbrock)
+
+    def counted(z):
+        threads.add(threading.get_ident())
+        return vg(z)
+
+    z0 = {"x": jnp.array([-1.2, 1.0, -0.5, 0.3])}
+    monkeypatch.setattr(_optimise, "_one_cpu", lambda: False)  # (a toy objective is safe)
+    compiled, compiled_history = lbfgs(vg, z0, steps=12)
+    monkeypatch.setattr(_optimise, "_one_cpu", lambda: True)
+    eager, eager_history = lbfgs(counted, z0, steps=12)
+    assert threads == {threading.get_ident()}
+    assert len(eager_history) == len(compiled_history)
+    # Op by op and fused, float32 rounds differently: the iterates agree to its rounding
+    # as 12 L-BFGS steps amplify it.
+    np.testing.assert_allclose(np.asarray(eager["x"]), np.asarray(compiled["x"]), atol=1e-4)
+    for e, c in zip(eager_history, compiled_history, strict=True):
+        assert e["evaluations"] == c["evaluations"]
+        np.testing.assert_allclose(e["value"], c["value"], rtol=1e-3, atol=1e-6)
+
+
+def test_one_cpu_is_read_from_the_process_affinity(monkeypatch):
+    from jaxfc.tuning import _optimise
+
+    monkeypatch.setattr(_optimise.os, "sched_getaffinity", lambda pid: {3}, raising=False)
+    assert _optimise._one_cpu()
+    monkeypatch.setattr(_optimise.os, "sched_getaffinity", lambda pid: {0, 1}, raising=False)
+    assert not _optimise._one_cpu()
+
+
 def _double_well(z):
     """Two basins: x = -1 (value 0.5) and x = +2 (value 0)."""
     x = z["x"]

@@ -26,7 +26,11 @@ needs the objective and its gradient at trial points; it gets them from the same
 compiled ``value_and_grad`` through a host callback (``jax.pure_callback`` under a
 ``custom_vjp`` whose backward pass uses the returned gradient), so the optax update
 compiles once around a callback and every trial runs the compiled simulator. Each trial
-is counted (one ``value_and_grad`` call each).
+is counted (one ``value_and_grad`` call each). XLA's CPU thread pool has one thread per
+CPU of the process; a compiled program that calls another from its callback holds one
+while the other runs, so on one CPU (a one-core container, a process pinned to a core)
+the step runs op by op instead (:func:`_one_cpu`; the same optax algorithm, about 0.4 s
+of dispatch a step), and its callback calls the objective directly.
 
 **Multi-start** (:func:`optimise_starts`): ``S`` starting points, each with its own
 optimiser state, learning rate and acceptance, advance in lockstep; each step's ``S``
@@ -55,6 +59,7 @@ evaluations; a non-finite value counts as a very bad one.
 from __future__ import annotations
 
 import functools
+import os
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -341,12 +346,13 @@ def lbfgs(
 
     def host(x):
         x = np.asarray(x)
-        (v, aux), g = value_and_grad(unravel(jnp.asarray(x, dtype)))
+        with jax.disable_jit(False):  # the one-CPU path runs the step with jit off
+            (v, aux), g = value_and_grad(unravel(jnp.asarray(x, dtype)))
         seen.append((x, float(v), aux))
         return np.asarray(v, dtype), np.asarray(ravel_pytree(g)[0], dtype)
 
     opt, step_fn, start_fn = _lbfgs_program(
-        tuple(x0.shape), np.dtype(dtype).name, memory_size, max_linesearch_steps
+        tuple(x0.shape), np.dtype(dtype).name, memory_size, max_linesearch_steps, _one_cpu()
     )
     _LBFGS_HOST.append(host)
     try:
@@ -378,9 +384,12 @@ def _lbfgs_host(x):
 
 
 @functools.lru_cache(maxsize=16)
-def _lbfgs_program(shape: tuple, dtype_name: str, memory_size: int, max_linesearch_steps: int):
-    """``(optimiser, jitted step, jitted start evaluation)`` of L-BFGS on a flat vector of
-    ``shape``; the objective is the innermost :func:`lbfgs` run's (``_LBFGS_HOST``)."""
+def _lbfgs_program(
+    shape: tuple, dtype_name: str, memory_size: int, max_linesearch_steps: int, eager: bool
+):
+    """``(optimiser, step, start evaluation)`` of L-BFGS on a flat vector of ``shape``,
+    jitted, or run op by op when ``eager``; the objective is the innermost :func:`lbfgs`
+    run's (``_LBFGS_HOST``)."""
     dtype = np.dtype(dtype_name)
     shapes = (jax.ShapeDtypeStruct((), dtype), jax.ShapeDtypeStruct(shape, dtype))
 
@@ -399,17 +408,42 @@ def _lbfgs_program(shape: tuple, dtype_name: str, memory_size: int, max_linesear
     )
     value_and_grad_fn = optax.value_and_grad_from_state(value_fn)
 
-    @jax.jit
-    def step_fn(x, state):
+    def step(x, state):
         v, g = value_and_grad_fn(x, state=state)
         updates, state = opt.update(g, state, x, value=v, grad=g, value_fn=value_fn)
         return optax.apply_updates(x, updates), state
+
+    if eager:
+        # XLA's CPU thread pool has as many threads as the process has CPUs; a compiled
+        # step holds the only one while its callback runs the compiled objective, which
+        # then waits for it forever. With one CPU the step runs op by op (jit off), and
+        # its callbacks call the objective directly: the same algorithm, about 0.4 s more
+        # a step.
+        def step_fn(x, state):
+            with jax.disable_jit():
+                return step(x, state)
+
+        def start_fn(x):
+            with jax.disable_jit():
+                return jax.pure_callback(_lbfgs_host, shapes, x)
+
+        return opt, step_fn, start_fn
+    step_fn = jax.jit(step)
 
     # The start is evaluated through the callback too: JAX caches compiled functions per
     # calling context, and one called both from here and from inside a callback would
     # compile twice.
     start_fn = jax.jit(lambda x: jax.pure_callback(_lbfgs_host, shapes, x))
     return opt, step_fn, start_fn
+
+
+def _one_cpu() -> bool:
+    """Whether this process may run on one CPU only (its affinity, which sizes XLA's CPU
+    thread pool)."""
+    try:
+        return len(os.sched_getaffinity(0)) < 2
+    except AttributeError:  # no affinity on this platform
+        return (os.cpu_count() or 1) < 2
 
 
 def _lbfgs_run(
