@@ -95,13 +95,14 @@ PROBLEMS = {
     "b": "flexible_schedule.toml",
     "c": "flexible_schedule_cvar.toml",
     "b-lbfgs": "flexible_schedule.toml",  # (b) with L-BFGS as the gradient method
+    "c-lbfgs": "flexible_schedule_cvar.toml",  # (c) with L-BFGS as the gradient method
 }
 # The gradient method's step size per problem (Adam, in the unconstrained parameters):
 # with step acceptance a long first step is safe, and the budget allows tens of steps.
-LEARNING_RATE = {"a": 0.2, "b": 0.1, "c": 0.1, "b-lbfgs": 0.1}
+LEARNING_RATE = {"a": 0.2, "b": 0.1, "c": 0.1, "b-lbfgs": 0.1, "c-lbfgs": 0.1}
 # The gradient method's optimiser per problem: L-BFGS's line search takes the long steps
 # that the 5-tunable problem needs from the start (Adam's steps are bounded by its rate).
-OPTIMIZER = {"a": "lbfgs", "b": "adam", "c": "adam", "b-lbfgs": "lbfgs"}
+OPTIMIZER = {"a": "lbfgs", "b": "adam", "c": "adam", "b-lbfgs": "lbfgs", "c-lbfgs": "lbfgs"}
 
 
 def _without_step_acceptance(data: dict) -> dict:
@@ -450,6 +451,26 @@ def _figures(result: dict, folder: Path) -> None:
         fig.savefig(folder / name, dpi=120)
 
 
+SAME_SETUP = ("problem", "tunables", "budget_s", "train_cases", "validation_cases")
+SAME_SETUP += ("selection_cases", "selection_seed")
+
+
+def _keep_earlier_methods(result: dict, path: Path) -> None:
+    """A run of some methods (``--methods``) into a folder whose ``compare.json`` has the
+    same problem, budget and cases keeps the other methods' results from it (a method
+    run again replaces its own), so methods run in separate processes form one table."""
+    if not path.is_file():
+        return
+    old = json.loads(path.read_text())
+    if any(old.get(k) != result[k] for k in SAME_SETUP):
+        return
+    kept = [m for m in old["methods"] if m not in result["methods"]]
+    for m in kept:
+        result["methods"][m] = old["methods"][m]
+    if kept:
+        print(f"kept from the earlier run in {path.parent}: {', '.join(kept)}", file=sys.stderr)
+
+
 def write(result: dict, out: Path) -> Path:
     """The problem's folder: tuned configs and their studies, the trace and
     ``compare.json``; then :func:`report`."""
@@ -468,6 +489,7 @@ def write(result: dict, out: Path) -> Path:
         (folder / f"study_{method}.toml").write_text(tomli_w.dumps(s))
         for p in r["points"]:
             p["config_values"] = space.config_values(p.pop("z"))
+    _keep_earlier_methods(result, folder / "compare.json")
     result["devices"] = [str(d) for d in jax.devices()]
     result["cpus"] = os.cpu_count()
     (folder / "compare.json").write_text(json.dumps(result, indent=2, default=float))
