@@ -102,48 +102,6 @@ def test_job_array_numbers_come_from_flags_or_the_scheduler_and_are_checked(monk
         job_array_share()
 
 
-def test_two_jax_distributed_processes_fill_one_store_as_one_process_does(tmp_path, reference):
-    """``JAXFC_DISTRIBUTED=1`` with a localhost coordinator (CPU backend, one device per
-    process): process k of 2 flies chunks k, k + 2, ... and the store is the one-process
-    store, bit for bit."""
-    import socket
-
-    _, ref = reference
-    study = _study(tmp_path, name="dist", cases=8, chunk=2)
-    out = tmp_path / "out"
-    with socket.socket() as s:
-        s.bind(("localhost", 0))
-        port = s.getsockname()[1]
-    procs = []
-    for k in range(2):
-        env = dict(
-            os.environ,
-            JAXFC_DISTRIBUTED="1",
-            JAX_PLATFORMS="cpu",
-            JAX_COORDINATOR_ADDRESS=f"localhost:{port}",
-            JAX_NUM_PROCESSES="2",
-            JAX_PROCESS_ID=str(k),
-        )
-        cmd = [sys.executable, "-m", "jaxfc", "mc", str(study), *SHORT, "--out", str(out)]
-        procs.append(
-            subprocess.Popen(
-                [*cmd, "--devices", "1"],
-                env=env,
-                stdout=subprocess.PIPE,
-                stderr=subprocess.PIPE,
-                text=True,
-            )
-        )
-    for p in procs:
-        _, stderr = p.communicate(timeout=300)
-        assert p.returncode == 0, stderr
-    _assert_same(_table(out / "dist"), ref)
-
-    for k in range(2):  # both flew (each its own share, one compile each)
-        (timing,) = json.loads((out / "dist" / f"timings.process-{k}.json").read_text())
-        assert [t["compiles"] for t in timing.values()] == [1]
-
-
 def _free_port() -> int:
     import socket
 
@@ -159,9 +117,10 @@ def test_a_killed_jax_distributed_process_is_resumed_and_nothing_is_flown_twice(
     (``SIGKILL``) after its first chunk. With ``JAXFC_DISTRIBUTED_HEARTBEAT_S=5`` JAX's
     coordinator (in process 0) declares it dead after 5 s and aborts process 0, whether it
     is still flying or waiting for process 1 at shutdown. The two processes started again
-    with ``--resume`` complete the store: every chunk file written before is left as it
-    was (same inode and modification time: nothing flown twice), and the cases are the
-    uninterrupted one-process study's, bit for bit."""
+    with ``--resume`` complete the store, as two processes fill one (process k flies
+    chunks k, k + 2, ...): every chunk file written before is left as it was (same inode
+    and modification time: nothing flown twice), the cases are the uninterrupted
+    one-process study's, bit for bit, and process 1 flew its share with one compile."""
     _, ref = reference
     study = _study(tmp_path, name="dist_killed", cases=16, chunk=2)
     out = tmp_path / "out"
@@ -219,6 +178,9 @@ def test_a_killed_jax_distributed_process_is_resumed_and_nothing_is_flown_twice(
     _assert_same({k: v[:8] for k, v in t.items()}, ref)  # case i is case i of any study
     assert (folder / "report.md").is_file()
     assert "Incomplete study" not in (folder / "report.md").read_text()
+    # Process 1 (killed before it logged) flew its missing chunks with one compile.
+    (timing,) = json.loads((folder / "timings.process-1.json").read_text())
+    assert [t["compiles"] for t in timing.values()] == [1]
 
 
 def test_the_distributed_timeouts_come_from_the_environment_and_are_checked():
