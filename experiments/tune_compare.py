@@ -451,8 +451,15 @@ def _figures(result: dict, folder: Path) -> None:
         fig.savefig(folder / name, dpi=120)
 
 
-SAME_SETUP = ("problem", "tunables", "budget_s", "train_cases", "validation_cases")
-SAME_SETUP += ("selection_cases", "selection_seed")
+SAME_SETUP = (
+    "problem",
+    "tunables",
+    "budget_s",
+    "train_cases",
+    "validation_cases",
+    "selection_cases",
+    "selection_seed",
+)
 
 
 def _keep_earlier_methods(result: dict, path: Path) -> None:

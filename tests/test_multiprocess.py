@@ -20,6 +20,25 @@ _assert_same = stores.assert_same
 reference = stores.reference
 
 
+def _chunk_files(results) -> dict:
+    """Each chunk file's ``(inode, modification time)``: what re-flying or rewriting a
+    chunk changes."""
+    return {p.name: (p.stat().st_ino, p.stat().st_mtime_ns) for p in results.glob("*/*.parquet")}
+
+
+def _assert_completed_without_reflying(folder, before: dict, ref) -> None:
+    """The 16-case, 8-chunk store is complete, every chunk file of ``before`` is as it was,
+    its cases are the one-process study's bit for bit, and its report is complete."""
+    after = _chunk_files(folder / "results")
+    assert sorted(after) == [f"chunk-{j:06d}.parquet" for j in range(8)]
+    assert {n: after[n] for n in before} == before  # none re-flown or rewritten
+    t = _table(folder)
+    assert list(t["case"]) == list(range(16)) and set(t["status"]) == {"OK"}
+    _assert_same({k: v[:8] for k, v in t.items()}, ref)  # case i is case i of any study
+    assert (folder / "report.md").is_file()
+    assert "Incomplete study" not in (folder / "report.md").read_text()
+
+
 def test_a_killed_job_array_process_resumes_its_share_and_nothing_is_flown_twice(
     tmp_path, reference
 ):
@@ -51,7 +70,7 @@ def test_a_killed_job_array_process_resumes_its_share_and_nothing_is_flown_twice
     os.killpg(second.pid, signal.SIGKILL)
     second.wait()
     assert first.wait(timeout=300) == 0
-    before = {p.name: (p.stat().st_ino, p.stat().st_mtime_ns) for p in results.glob("*/*.parquet")}
+    before = _chunk_files(results)
     odd = sorted(n for n in before if int(n[6:12]) % 2)
     assert {"chunk-000000.parquet", "chunk-000002.parquet"} <= set(before)
     assert 1 <= len(odd) < 4, f"the kill should land mid-share (process 1 wrote {odd})"
@@ -60,14 +79,7 @@ def test_a_killed_job_array_process_resumes_its_share_and_nothing_is_flown_twice
     assert [t["compiles"] for t in timing.values()] == [1]
     resumed = subprocess.run(cmd(1, "--resume"), capture_output=True, text=True, timeout=300)
     assert resumed.returncode == 0, resumed.stderr
-    after = {p.name: (p.stat().st_ino, p.stat().st_mtime_ns) for p in results.glob("*/*.parquet")}
-    assert sorted(after) == [f"chunk-{j:06d}.parquet" for j in range(8)]
-    assert {n: after[n] for n in before} == before  # none re-flown or rewritten
-    t = _table(folder)
-    assert list(t["case"]) == list(range(16)) and set(t["status"]) == {"OK"}
-    _assert_same({k: v[:8] for k, v in t.items()}, ref)  # case i is case i of any study
-    assert (folder / "report.md").is_file()
-    assert "Incomplete study" not in (folder / "report.md").read_text()
+    _assert_completed_without_reflying(folder, before, ref)
     assert "wrote" in resumed.stdout
 
 
@@ -161,7 +173,7 @@ def test_a_killed_jax_distributed_process_is_resumed_and_nothing_is_flown_twice(
         first.communicate()
         pytest.fail("process 0 still ran 90 s after the kill: the 5 s heartbeat was not used")
     assert first.returncode in (0, -signal.SIGABRT), stderr[-3000:]
-    before = {p.name: (p.stat().st_ino, p.stat().st_mtime_ns) for p in results.glob("*/*.parquet")}
+    before = _chunk_files(results)
     odd = sorted(n for n in before if int(n[6:12]) % 2)
     assert 1 <= len(odd) < 4, f"the kill should land mid-share (process 1 wrote {odd})"
     assert not (folder / "report.md").exists()
@@ -170,14 +182,7 @@ def test_a_killed_jax_distributed_process_is_resumed_and_nothing_is_flown_twice(
     for p in resumed:
         _, stderr = p.communicate(timeout=300)
         assert p.returncode == 0, stderr[-3000:]
-    after = {p.name: (p.stat().st_ino, p.stat().st_mtime_ns) for p in results.glob("*/*.parquet")}
-    assert sorted(after) == [f"chunk-{j:06d}.parquet" for j in range(8)]
-    assert {n: after[n] for n in before} == before  # none re-flown or rewritten
-    t = _table(folder)
-    assert list(t["case"]) == list(range(16)) and set(t["status"]) == {"OK"}
-    _assert_same({k: v[:8] for k, v in t.items()}, ref)  # case i is case i of any study
-    assert (folder / "report.md").is_file()
-    assert "Incomplete study" not in (folder / "report.md").read_text()
+    _assert_completed_without_reflying(folder, before, ref)
     # Process 1 (killed before it logged) flew its missing chunks with one compile.
     (timing,) = json.loads((folder / "timings.process-1.json").read_text())
     assert [t["compiles"] for t in timing.values()] == [1]
