@@ -111,6 +111,40 @@ def test_lbfgs_minimises_a_quadratic_in_a_few_steps():
     assert len(history) - 1 < 20
 
 
+def test_lbfgs_tries_the_unit_step_first_so_it_crosses_badly_scaled_valleys():
+    """Each line search starts from the unit quasi-Newton step. On a pseudo-Huber valley
+    whose curvatures span three decades, started far out, the first steps must be cut;
+    a line search that kept the last step length would keep them short (60 steps leave it
+    above the minimum, 1111). Starting from the unit step L-BFGS reaches the minimum."""
+    w = jnp.array([1.0, 10.0, 100.0, 1000.0])
+    vg = _toy(lambda z: jnp.sum(w * jnp.sqrt(1.0 + z["x"] ** 2)))
+    z, history = lbfgs(vg, {"x": jnp.full(4, 10.0)}, steps=40)
+    assert history[-1]["value"] == pytest.approx(float(jnp.sum(w)), rel=1e-6)
+    # (Within float32 resolution of 1111: the flattest coordinate moves the value by
+    # x^2 / 2, under it inside |x| < 1e-2.)
+    np.testing.assert_allclose(np.asarray(z["x"]), 0.0, atol=1e-2)
+
+
+def test_lbfgs_refuses_a_failed_line_search_restarts_and_stops_at_a_cliff():
+    """Descending (x - 3)^2 towards x = 3, with a cliff at x = 1 (beyond it the objective
+    is 100, the gradient 0): the line search runs out of trials at the edge and returns
+    its last trial, on the plateau. That step is refused (L-BFGS would otherwise go on
+    from the plateau, where nothing moves it again), the run restarts at the edge, and
+    it ends once a restarted step fails too, its accepted values never rising."""
+    cliff = 1.0
+    vg = _toy(lambda z: jnp.sum(jnp.where(z["x"] < cliff, (z["x"] - 3.0) ** 2, 100.0)))
+    z, history = lbfgs(vg, {"x": jnp.array([-2.0])}, steps=60)
+    refused = [h for h in history if not h["accepted"]]
+    assert refused and all(h["value"] == 100.0 for h in refused)
+    accepted = [h["value"] for h in history if h["accepted"]]
+    assert all(np.diff(accepted) < 0)
+    # Two refusals in a row end it, long before the 60 steps.
+    assert not history[-1]["accepted"] and not history[-2]["accepted"]
+    assert len(history) - 1 < 60
+    assert 0.999 < float(z["x"][0]) < cliff
+    assert history[-1]["value"] == 100.0 and min(accepted) == pytest.approx(4.0, abs=1e-3)
+
+
 def test_lbfgs_runs_of_one_shape_share_a_program_and_each_minimises_its_own_objective():
     """The compiled L-BFGS step is cached per shape and calls the running objective: runs
     of one shape after each other each minimise their own objective."""

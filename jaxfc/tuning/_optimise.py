@@ -21,7 +21,12 @@ optimiser's moments are reset at the current iterate, so momentum built up towar
 cliff is dropped. Every try is one evaluation and one history entry (its ``step_scale``
 says how far along the update it went).
 
-**L-BFGS** (:func:`lbfgs`): ``optax.lbfgs`` with its zoom line search. The line search
+**L-BFGS** (:func:`lbfgs`): ``optax.lbfgs`` with its zoom line search, each line search
+starting from the unit quasi-Newton step. A line search that finds no decrease (out of
+trials at a cliff the gradient does not see, or at a kink) returns its last trial, which
+may be worse than the current point: that step is refused (an entry with ``accepted``
+false), L-BFGS restarts at the current point with its memory cleared, and a restarted
+step that finds no decrease either ends the run. The line search
 needs the objective and its gradient at trial points; it gets them from the same
 compiled ``value_and_grad`` through a host callback (``jax.pure_callback`` under a
 ``custom_vjp`` whose backward pass uses the returned gradient), so the optax update
@@ -334,8 +339,10 @@ def lbfgs(
 
     Returns ``(z_best, history)`` like :func:`optimise`; an entry is one L-BFGS step
     (its ``evaluations``: the ``value_and_grad`` calls it took, line-search trials
-    included; ``learning_rate``: the step length the line search chose). A step whose
-    objective is not finite ends the run, the best point kept.
+    included; ``learning_rate``: the step length the line search chose; ``accepted``:
+    whether it descended). A step that does not descend is refused and L-BFGS restarts
+    from the current point; a second one in a row, or a step whose objective is not
+    finite, ends the run, the best point kept.
     """
     x0, unravel = ravel_pytree(z0)
     dtype = x0.dtype
@@ -348,8 +355,9 @@ def lbfgs(
         x = np.asarray(x)
         with jax.disable_jit(False):  # the one-CPU path runs the step with jit off
             (v, aux), g = value_and_grad(unravel(jnp.asarray(x, dtype)))
-        seen.append((x, float(v), aux))
-        return np.asarray(v, dtype), np.asarray(ravel_pytree(g)[0], dtype)
+        flat_g = np.asarray(ravel_pytree(g)[0], dtype)
+        seen.append((x, float(v), aux, flat_g))
+        return np.asarray(v, dtype), flat_g
 
     opt, step_fn, start_fn = _lbfgs_program(
         tuple(x0.shape), np.dtype(dtype).name, memory_size, max_linesearch_steps, _one_cpu()
@@ -402,9 +410,14 @@ def _lbfgs_program(
         return v, g
 
     value_fn.defvjp(fwd, lambda g, ct: (ct * g,))
+    # Every line search starts from the unit quasi-Newton step (optax.lbfgs's own default;
+    # the line search's default, "keep", starts from the last step length, so once a step
+    # was cut short the following ones stay short and the run crawls).
     opt = optax.lbfgs(
         memory_size=memory_size,
-        linesearch=optax.scale_by_zoom_linesearch(max_linesearch_steps=max_linesearch_steps),
+        linesearch=optax.scale_by_zoom_linesearch(
+            max_linesearch_steps=max_linesearch_steps, initial_guess_strategy="one"
+        ),
     )
     value_and_grad_fn = optax.value_and_grad_from_state(value_fn)
 
@@ -450,15 +463,19 @@ def _lbfgs_run(
     opt, step_fn, start_fn, seen, x0, z0, unravel, steps, patience, min_improvement, callback
 ):
     f, g = start_fn(x0)
-    _, f_start, aux = seen[-1]
+    _, f_start, aux, _ = seen[-1]
     if not _finite(f_start, g):
         raise FloatingPointError(
             f"the objective or its gradient is not finite at the start ({f_start})"
         )
-    state = opt.init(x0)
-    # Start the state from this evaluation, so the first step does not repeat it.
-    state = optax.tree_utils.tree_set(state, value=f, grad=g)
-    x = x0
+
+    def fresh(f, g):
+        # A new L-BFGS state at the current point, its value and gradient known, so the
+        # first step does not repeat the evaluation.
+        return optax.tree_utils.tree_set(opt.init(x0), value=f, grad=g)
+
+    state = fresh(f, g)
+    x, g_x = x0, g
     f = f_start
     history = [
         {
@@ -473,22 +490,28 @@ def _lbfgs_run(
         }
     ]
     best_f, best_z, since_best = float(f), z0, 0
+    restarted = False
     for step in range(1, steps + 1):
         before = len(seen)
-        x_new, state = step_fn(x, state)
+        x_new, state_new = step_fn(x, state)
         x_np = np.asarray(x_new)
         trials = seen[before:]
         if trials:
             gap = [np.max(np.abs(t[0] - x_np)) for t in trials]
-            _, value, aux = trials[int(np.argmin(gap))]
+            _, value, aux, g_new = trials[int(np.argmin(gap))]
         else:
-            value, aux = float("nan"), {}
-        ok = bool(np.isfinite(value)) and bool(np.all(np.isfinite(x_np)))
+            value, aux, g_new = float("nan"), {}, None
+        finite = bool(np.isfinite(value)) and bool(np.all(np.isfinite(x_np)))
+        # A line search that found no decrease (it ran out of trials, e.g. at a cliff
+        # the gradient does not see) returns its last trial, which may be worse: that
+        # step is refused, and L-BFGS restarts at the current point (its memory, built
+        # on the other side, goes). A restarted step that fails too ends the run.
+        descended = finite and value < f
         entry = {
             "step": step,
             "value": value,
-            "accepted": ok,
-            "learning_rate": float(optax.tree_utils.tree_get(state, "learning_rate")),
+            "accepted": descended,
+            "learning_rate": float(optax.tree_utils.tree_get(state_new, "learning_rate")),
             "step_scale": 1.0,
             "evaluations": len(trials),
             "z": unravel(x_new),
@@ -497,9 +520,17 @@ def _lbfgs_run(
         history.append(entry)
         if callback is not None:
             callback(entry)
-        if not ok:
+        if not finite:
             break
-        x = x_new
+        if not descended:
+            if restarted:
+                break
+            state, restarted = fresh(jnp.asarray(f, x0.dtype), g_x), True
+            since_best += 1
+            if patience is not None and since_best >= patience:
+                break
+            continue
+        x, f, g_x, state, restarted = x_new, value, jnp.asarray(g_new), state_new, False
         if value < best_f - min_improvement * abs(best_f):
             best_f, best_z, since_best = value, entry["z"], 0
         else:
