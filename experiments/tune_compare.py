@@ -29,10 +29,11 @@ Methods, all on the problem's smooth training objective from the same start:
 How it is timed. Every program (gradient, single and population objective, validation) is
 compiled before any method starts, and its compile time recorded; each method's clock
 then runs from its first evaluation until the budget is spent (the evaluation in flight
-finishes). The load average before and after each method and the CPU cores the process
-used during it (its CPU time over its wall time) are recorded. Each time a method
-improves its best training objective, the time, the case evaluations so far and the
-candidate are recorded.
+finishes; an L-BFGS line search in flight goes on to the end of its step, but what the
+evaluations it starts after the budget find is not recorded). The load average before
+and after each method and the CPU cores the process used during it (its CPU time over
+its wall time) are recorded. Each time a method improves its best training objective,
+the time, the case evaluations so far and the candidate are recorded.
 
 How a method's point is chosen. Afterwards those candidates (at most 12 per method,
 half spread over the training values they reach and half over the run, the first and
@@ -153,12 +154,16 @@ class _Recorder:
     def elapsed(self) -> float:
         return time.perf_counter() - self.t0
 
-    def record(self, values, candidates, stop: bool = True) -> None:
+    def record(self, values, candidates, stop: bool = True, started: float = 0.0) -> None:
+        """Counts the evaluations and records each new best; an evaluation that started
+        (``started``, s on this clock) after the budget was spent counts, but its result
+        is not the method's (an L-BFGS step's line search goes on past the budget)."""
         t, cases = self.elapsed(), self.problem.case_evaluations - self.cases0
+        late = started >= self.budget_s
         for v, z in zip(values, candidates, strict=True):
             self.evaluations += 1
             v = float(v)
-            if np.isfinite(v) and v < self.best:
+            if np.isfinite(v) and v < self.best and not late:
                 self.best = v
                 self.points.append({"t": t, "cases": cases, "train": v, "z": z})
         if stop:
@@ -189,10 +194,11 @@ def _run_method(method: str, problem, z0, budget_s: float, cfg) -> _Recorder:
             o = cfg.optimizer
 
             def value_and_grad(z):
+                started = rec.elapsed()
                 out = problem.value_and_grad(z)
                 # L-BFGS evaluates inside a host callback, where an exception cannot stop
                 # it: it records there and stops between its steps.
-                rec.record([out[0][0]], [z], stop=o.name != "lbfgs")
+                rec.record([out[0][0]], [z], stop=o.name != "lbfgs", started=started)
                 return out
 
             if o.name == "lbfgs":

@@ -655,3 +655,22 @@ def test_a_design_leaving_the_projections_inner_set_is_penalised_and_zero_inside
     assert load > 1.0  # jaxfc.config would refuse this design
     penalty = float(problem._margins(tuned, problem.crossings(z0))[0])
     assert penalty == pytest.approx(1.0e4 * (load - PROJECTION_LOAD) ** 2, rel=1e-5)
+
+
+def test_the_comparison_keeps_no_result_of_an_evaluation_started_after_the_budget():
+    """experiments/tune_compare.py: an L-BFGS line search in flight runs past the budget;
+    its evaluations count, but a better value found by one that started after the budget
+    is not the method's result."""
+    import importlib.util
+    import types
+
+    spec = importlib.util.spec_from_file_location(
+        "tune_compare", ROOT / "experiments" / "tune_compare.py"
+    )
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    rec = module._Recorder(types.SimpleNamespace(case_evaluations=0), budget_s=10.0)
+    rec.record([2.0], ["early"], stop=False, started=9.9)
+    rec.record([1.0], ["late"], stop=False, started=10.0)
+    assert rec.evaluations == 2
+    assert [p["z"] for p in rec.points] == ["early"] and rec.best == 2.0
