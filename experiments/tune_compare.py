@@ -16,11 +16,11 @@ dispersions; configs/tuning/):
 
 Methods, all on the problem's smooth training objective from the same start:
 
-* ``gradient``: the problem's optimiser (Adam, learning rate 0.2 on (a), 0.1 on (b) and
-  (c)) with backtracking step acceptance (a step that raises the objective by more than
-  10 % is retried at half length) and no early stop, the gradient
-  mode ``jaxfc tune`` picks for the problem's size (forward mode for 5 tunables,
-  block-rematerialised reverse mode for 24);
+* ``gradient``: L-BFGS with its zoom line search on ``a``, ``b-lbfgs`` and ``c-lbfgs``;
+  Adam (learning rate 0.1) with backtracking step acceptance (a step that raises the
+  objective by more than 10 % is retried at half length) on ``b`` and ``c``; no early
+  stop; the gradient mode ``jaxfc tune`` picks for the problem's size (forward mode for
+  5 tunables, reverse mode with each frame rematerialised for 24);
 * ``cmaes``: pycma, pycma's default population ``4 + floor(3 ln N)``, sigma 0.3 in the
   unconstrained parameters, each generation flown as one batch (candidates x cases);
 * ``nelder_mead``: SciPy's simplex, initial step 0.3;
