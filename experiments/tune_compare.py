@@ -106,13 +106,6 @@ LEARNING_RATE = {"a": 0.2, "b": 0.1, "c": 0.1, "b-lbfgs": 0.1, "c-lbfgs": 0.1}
 OPTIMIZER = {"a": "lbfgs", "b": "adam", "c": "adam", "b-lbfgs": "lbfgs", "c-lbfgs": "lbfgs"}
 
 
-def _without_step_acceptance(data: dict) -> dict:
-    """L-BFGS's line search accepts its steps: the file's [optimizer.accept] goes."""
-    if isinstance(data.get("optimizer"), dict):
-        data["optimizer"] = {k: v for k, v in data["optimizer"].items() if k != "accept"}
-    return data
-
-
 METHODS = ("gradient", "cmaes", "nelder_mead", "random_search")
 STEP = 0.3  # initial step / sigma of the derivative-free methods, unconstrained units
 ACCEPT = Acceptance(max_increase=0.1, shrink=0.5, max_tries=4)
@@ -265,8 +258,7 @@ def compare(problem_key: str, args) -> dict:
         overrides.append(f"tuning.t_final_s={args.t_final}")
     overrides += args.set
     overrides.append(f"selection.cases={args.selection_cases}")
-    edit = _without_step_acceptance if OPTIMIZER[problem_key] == "lbfgs" else None
-    cfg, base, study = load_tuning(path, overrides, edit)
+    cfg, base, study = load_tuning(path, overrides)
     problem, validation = build_problem(cfg, base, study)
     selection = selection_cases(cfg, base, study, problem)
     flat, unravel = ravel_pytree(problem.space.initial(problem.loop))

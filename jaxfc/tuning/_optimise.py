@@ -469,12 +469,12 @@ def _lbfgs_run(
             f"the objective or its gradient is not finite at the start ({f_start})"
         )
 
-    def fresh(f, g):
-        # A new L-BFGS state at the current point, its value and gradient known, so the
-        # first step does not repeat the evaluation.
-        return optax.tree_utils.tree_set(opt.init(x0), value=f, grad=g)
+    def fresh(x, f, g):
+        # A new L-BFGS state at ``x``, its value and gradient known, so the first step
+        # does not repeat the evaluation.
+        return optax.tree_utils.tree_set(opt.init(x), value=f, grad=g)
 
-    state = fresh(f, g)
+    state = fresh(x0, f, g)
     x, g_x = x0, g
     f = f_start
     history = [
@@ -522,16 +522,13 @@ def _lbfgs_run(
             callback(entry)
         if not finite:
             break
-        if not descended:
-            if restarted:
-                break
-            state, restarted = fresh(jnp.asarray(f, x0.dtype), g_x), True
-            since_best += 1
-            if patience is not None and since_best >= patience:
-                break
-            continue
-        x, f, g_x, state, restarted = x_new, value, jnp.asarray(g_new), state_new, False
-        if value < best_f - min_improvement * abs(best_f):
+        if descended:
+            x, f, g_x, state, restarted = x_new, value, jnp.asarray(g_new), state_new, False
+        elif restarted:
+            break
+        else:
+            state, restarted = fresh(x, jnp.asarray(f, x0.dtype), g_x), True
+        if descended and value < best_f - min_improvement * abs(best_f):
             best_f, best_z, since_best = value, entry["z"], 0
         else:
             since_best += 1
