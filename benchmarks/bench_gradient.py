@@ -16,11 +16,13 @@ Modes compared (each in its own process, so that its peak resident memory is its
   of diffrax gets without jaxfc's gradient modes.
 
 For each: the compiled forward evaluation (the exact flight, as ``evaluate`` flies it)
-and the compiled ``value_and_grad`` (best of ``--repeats`` after compilation), their
-ratio, both compile times (first call minus a second call), the process's peak resident
-memory, and the gradient's largest relative difference from ``reverse_store``'s.
+and the compiled ``value_and_grad``, timed in turn for ``--repeats`` rounds after
+compilation (each figure its best round; a change of the machine's speed during the run
+reaches both alike), their ratio, the median of the rounds' ratios, both compile times
+(first call minus a second call), the process's peak resident memory, and the
+gradient's largest relative difference from ``reverse_store``'s.
 
-    python benchmarks/bench_gradient.py [--cases 256] [--t-final 100] [--repeats 2]
+    python benchmarks/bench_gradient.py [--cases 256] [--t-final 100] [--repeats 3]
         [--modes forward,reverse,reverse_block,reverse_store,diffrax]
 
 Prints JSON.
@@ -32,6 +34,7 @@ import argparse
 import json
 import os
 import resource
+import statistics
 import subprocess
 import sys
 import time
@@ -42,16 +45,20 @@ MODES = ("forward", "reverse", "reverse_block", "reverse_store", "diffrax")
 TARGETS = {"ratio_gradient_to_forward": 3.0, "peak_rss_gb": 1.0, "gradient_compile_s": 25.0}
 
 
-def _best(fn, repeats: int):
-    """``(best wall time of repeats, last result)``."""
+def _interleaved(fns: dict, repeats: int):
+    """``({name: [wall time of each round]}, {name: last result})``: the functions timed
+    in turn, round after round, so that a change of the machine's speed during the run
+    (other work on a shared host) reaches all of them alike."""
     import jax
 
-    times = []
+    times = {k: [] for k in fns}
+    out = {}
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        out = jax.block_until_ready(fn())
-        times.append(time.perf_counter() - t0)
-    return min(times), out
+        for k, fn in fns.items():
+            t0 = time.perf_counter()
+            out[k] = jax.block_until_ready(fn())
+            times[k].append(time.perf_counter() - t0)
+    return times, out
 
 
 def _timed_twice(fn):
@@ -107,8 +114,13 @@ def one_mode(mode: str, cases: int, t_final: float, repeats: int) -> dict:
     args = (z, loop, batch.names, batch.values, batch.keys, problem.crossings(z))
     forward_compile = _timed_twice(lambda: problem._evaluate(*args))
     gradient_compile = _timed_twice(lambda: value_and_grad(*args))
-    forward, _ = _best(lambda: problem._evaluate(*args), repeats)
-    gradient, ((value, _aux), grad) = _best(lambda: value_and_grad(*args), repeats)
+    rounds, out = _interleaved(
+        {"forward": lambda: problem._evaluate(*args), "gradient": lambda: value_and_grad(*args)},
+        repeats,
+    )
+    forward, gradient = min(rounds["forward"]), min(rounds["gradient"])
+    (value, _aux), grad = out["gradient"]
+    per_round = [g / f for f, g in zip(rounds["forward"], rounds["gradient"], strict=True)]
     return {
         "mode": mode,
         "controller": label,
@@ -118,6 +130,9 @@ def one_mode(mode: str, cases: int, t_final: float, repeats: int) -> dict:
         "forward_s": forward,
         "value_and_grad_s": gradient,
         "ratio_gradient_to_forward": gradient / forward,
+        "forward_rounds_s": rounds["forward"],
+        "value_and_grad_rounds_s": rounds["gradient"],
+        "median_ratio_per_round": statistics.median(per_round),
         "forward_compile_s": forward_compile,
         "gradient_compile_s": gradient_compile,
         "peak_rss_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6,
@@ -137,7 +152,7 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--cases", type=int, default=256)
     p.add_argument("--t-final", type=float, default=100.0)
-    p.add_argument("--repeats", type=int, default=2)
+    p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--modes", default=",".join(MODES))
     p.add_argument("--one", help=argparse.SUPPRESS)
     a = p.parse_args()
