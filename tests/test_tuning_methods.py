@@ -154,6 +154,28 @@ def test_lbfgs_runs_of_one_shape_share_a_program_and_each_minimises_its_own_obje
         np.testing.assert_allclose(np.asarray(z["p"]), [centre] * 3, atol=1e-4)
 
 
+def test_lbfgs_calls_the_objective_the_caller_compiled_without_compiling_it_again():
+    """L-BFGS calls the objective from a host callback, where JAX's default device is the
+    callback's device, part of the key of jit's cache: called there as it is, a compiled
+    objective that the caller has called before (a warm-up, a timing) is traced and
+    compiled once more, which for a flight's gradient is minutes. Its one trace serves
+    the caller's call and every line-search trial."""
+    traces = []
+
+    @jax.jit
+    def vg(z):
+        traces.append(1)  # runs only while tracing
+        v, g = jax.value_and_grad(lambda w: jnp.sum((w["p"] - 0.5) ** 2))(z)
+        return (v, {"exact": v}), g
+
+    z0 = {"p": jnp.zeros(3)}
+    vg(z0)  # the caller's own call
+    z, history = lbfgs(vg, z0, steps=10, patience=3)
+    assert sum(h["evaluations"] for h in history) > 2  # the callback called it
+    assert len(traces) == 1
+    np.testing.assert_allclose(np.asarray(z["p"]), 0.5, atol=1e-4)
+
+
 def test_lbfgs_on_one_cpu_runs_its_step_op_by_op_and_takes_the_same_steps(monkeypatch):
     """With one CPU (XLA's CPU pool then has one thread, which a compiled step would hold
     while its callback runs the compiled objective) the step runs with jit off and calls

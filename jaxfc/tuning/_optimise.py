@@ -350,10 +350,16 @@ def lbfgs(
     # and the trials have the same types (a weakly typed start would compile twice).
     z0 = unravel(x0)
     seen: list = []  # (x, value, aux) of every evaluation, in order
+    # A host callback runs with the device it runs on as JAX's default device, which is
+    # part of the key under which jit caches a compiled function: called there as it is,
+    # a compiled ``value_and_grad`` that the caller has called before (a warm-up, a
+    # timing) would be traced and compiled once more. The caller's default goes along.
+    device = jax.config.jax_default_device
 
     def host(x):
         x = np.asarray(x)
-        with jax.disable_jit(False):  # the one-CPU path runs the step with jit off
+        # The one-CPU path runs the step with jit off; the objective stays compiled.
+        with jax.disable_jit(False), jax.default_device(device):
             (v, aux), g = value_and_grad(unravel(jnp.asarray(x, dtype)))
         flat_g = np.asarray(ravel_pytree(g)[0], dtype)
         seen.append((x, float(v), aux, flat_g))
@@ -443,9 +449,7 @@ def _lbfgs_program(
         return opt, step_fn, start_fn
     step_fn = jax.jit(step)
 
-    # The start is evaluated through the callback too: JAX caches compiled functions per
-    # calling context, and one called both from here and from inside a callback would
-    # compile twice.
+    # The start is evaluated through the callback too, as every trial is.
     start_fn = jax.jit(lambda x: jax.pure_callback(_lbfgs_host, shapes, x))
     return opt, step_fn, start_fn
 
