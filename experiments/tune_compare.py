@@ -98,9 +98,10 @@ PROBLEMS = {
     "b-lbfgs": "flexible_schedule.toml",  # (b) with L-BFGS as the gradient method
     "c-lbfgs": "flexible_schedule_cvar.toml",  # (c) with L-BFGS as the gradient method
 }
-# The gradient method's step size per problem (Adam, in the unconstrained parameters):
-# with step acceptance a long first step is safe, and the budget allows tens of steps.
-LEARNING_RATE = {"a": 0.2, "b": 0.1, "c": 0.1, "b-lbfgs": 0.1, "c-lbfgs": 0.1}
+# Adam's step size on the problems it runs (in the unconstrained parameters): with step
+# acceptance a long first step is safe, and the budget allows tens of steps. L-BFGS's
+# line search chooses its own step lengths.
+LEARNING_RATE = {"b": 0.1, "c": 0.1}
 # The gradient method's optimiser per problem: L-BFGS's line search takes the long steps
 # that the 5-tunable problem needs from the start (Adam's steps are bounded by its rate).
 OPTIMIZER = {"a": "lbfgs", "b": "adam", "c": "adam", "b-lbfgs": "lbfgs", "c-lbfgs": "lbfgs"}
@@ -249,9 +250,10 @@ def compare(problem_key: str, args) -> dict:
     path = ROOT / "configs" / "tuning" / PROBLEMS[problem_key]
     overrides = [
         f"validation.cases={args.validation_cases}",
-        f"optimizer.learning_rate={LEARNING_RATE[problem_key]}",
         f"optimizer.name={OPTIMIZER[problem_key]}",
     ]
+    if problem_key in LEARNING_RATE:
+        overrides.append(f"optimizer.learning_rate={LEARNING_RATE[problem_key]}")
     if args.train_cases:
         overrides.append(f"train.cases={args.train_cases}")
     if args.t_final:

@@ -349,7 +349,7 @@ def lbfgs(
     # The trial points come back through ``unravel``; start from it too, so that the start
     # and the trials have the same types (a weakly typed start would compile twice).
     z0 = unravel(x0)
-    seen: list = []  # (x, value, aux) of every evaluation, in order
+    seen: list = []  # (x, value, aux, flat gradient) of every evaluation, in order
     # A host callback runs with the device it runs on as JAX's default device, which is
     # part of the key under which jit caches a compiled function: called there as it is,
     # a compiled ``value_and_grad`` that the caller has called before (a warm-up, a
