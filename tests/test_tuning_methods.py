@@ -2,6 +2,8 @@
 line search, multi-start, CMA-ES, the stability guard, and a population flown as one
 batch through the compiled simulator."""
 
+import warnings
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -10,6 +12,7 @@ import pytest
 from jaxfc.tuning import (
     Acceptance,
     cmaes,
+    gradient_check,
     improvement_points,
     lbfgs,
     optimise,
@@ -613,6 +616,18 @@ def test_tune_with_lbfgs_and_cmaes_writes_the_usual_folder_and_counts_honestly(
     assert [int(r["generation"]) for r in rows] == [1, 1, 1, 2, 2, 2]
     report = (folder / "report.md").read_text()
     assert "L-BFGS, zoom line search" in report and "population 3" in report
+    # The gradient check ran at the start and at the tuned point, on the programs
+    # compiled for the run (the compile count above).
+    for where in ("start", "tuned"):
+        check = info["gradient_check"][where]
+        assert [d["name"] for d in check["directions"]] == [
+            "steepest descent",
+            "random 1",
+            "random 2",
+        ]
+        assert check["directions"][0]["gradient"] == pytest.approx(-check["gradient_norm"])
+        assert 0 <= check["worst_error"] < 0.1
+    assert "Gradient check" in report and "| tuned | steepest descent |" in report
 
 
 def test_the_comparison_problems_have_the_sizes_and_objectives_they_state():
@@ -696,3 +711,75 @@ def test_the_comparison_keeps_no_result_of_an_evaluation_started_after_the_budge
     rec.record([1.0], ["late"], stop=False, started=10.0)
     assert rec.evaluations == 2
     assert [p["z"] for p in rec.points] == ["early"] and rec.best == 2.0
+
+
+def _limit_time(band):
+    """A toy of the rate-limit surrogate: eight signals ``p t + phase`` crossing a limit
+    at 1 within a flight of 50 trapezoidal steps, the time spent within ``band`` of the
+    limit counted by the logistic surrogate, plus a bowl."""
+    t = jnp.linspace(0.0, 1.0, 51)
+    phase = jnp.asarray(np.random.default_rng(1).uniform(0.0, 0.5, 8))
+
+    def f(z):
+        p = z["p"]
+        s = jax.nn.sigmoid((p[0] * t[None, :] + phase[:, None] - 1.0 + band) / (band / 4))
+        near = jnp.mean(jnp.sum((s[:, 1:] + s[:, :-1]) / 2 * 0.02, axis=1))
+        return near + 0.3 * (p[0] - 1.2) ** 2 + 0.1 * p[1] ** 2
+
+    @jax.jit
+    def vg(z):
+        v, g = jax.value_and_grad(f)(z)
+        return (v, {}), g
+
+    return vg, jax.jit(f)
+
+
+def test_gradient_check_flags_a_surrogate_band_the_step_does_not_resolve():
+    """A signal crossing the band within a fraction of a step (band 0.5 %: the surrogate's
+    argument moves by 20 a step) is counted by the step's sample points alone: the
+    derivative is a few spikes and disagrees with the differences by 10-70 % of |g|. With
+    the band resolved (20 %: half a unit a step) they agree to 0.1 %."""
+    points = [{"p": jnp.array([p, 0.3])} for p in (1.0, 1.1, 1.3, 1.45)]
+    narrow = [gradient_check(*_limit_time(0.005), z)["worst_error"] for z in points]
+    wide = [gradient_check(*_limit_time(0.2), z)["worst_error"] for z in points]
+    assert min(narrow) > 0.1
+    assert max(wide) < 0.01
+
+
+def test_gradient_check_measures_a_wrong_derivative_and_refuses_bad_settings():
+    @jax.custom_jvp
+    def cube(x):
+        return x**3
+
+    cube.defjvp(lambda p, t: (cube(p[0]), 1.5 * 3 * p[0] ** 2 * t[0]))  # 50 % too steep
+
+    def f(z):
+        return jnp.sum(cube(z["x"]))
+
+    vg = _toy(f)
+    z = {"x": jnp.array([1.0, -0.5, 2.0])}
+    check = gradient_check(vg, jax.jit(f), z, directions=3)
+    # Along steepest descent: g . d = -|g|, the difference -|g| / 1.5.
+    assert check["directions"][0]["error"] == pytest.approx(1 / 3, rel=1e-2)
+    assert check["worst_error"] == pytest.approx(1 / 3, rel=1e-2)
+    right = gradient_check(_toy(lambda z: jnp.sum(z["x"] ** 3)), jax.jit(f), z, directions=3)
+    assert right["worst_error"] < 1e-3
+    # jaxfc tune warns about the wrong one, naming the surrogate band, and not the right one.
+    from types import SimpleNamespace
+
+    from jaxfc.tuning._run import _check_gradient
+
+    cfg = SimpleNamespace(
+        tuning=SimpleNamespace(name="toy"), objective=SimpleNamespace(smoothing_band=0.05)
+    )
+    wrong = SimpleNamespace(value_and_grad=vg, smooth_value=jax.jit(f))
+    with pytest.warns(UserWarning, match=r"start the gradient disagrees .* by 33% .*band = 0\.05"):
+        _check_gradient(cfg, wrong, z, "start")
+    fine = SimpleNamespace(value_and_grad=_toy(lambda z: jnp.sum(z["x"] ** 3)), smooth_value=f)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert _check_gradient(cfg, fine, z, "start")["worst_error"] < 1e-3
+    with pytest.raises(ValueError, match=r"directions = -1 must be >= 0"):
+        gradient_check(vg, f, z, directions=-1)
+    with pytest.raises(ValueError, match=r"step = 0.0 must be > 0"):
+        gradient_check(vg, f, z, step=0.0)

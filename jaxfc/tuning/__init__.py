@@ -64,6 +64,7 @@ from ._problem import TuningProblem as TuningProblem
 from ._optimise import Acceptance as Acceptance
 from ._optimise import cmaes as cmaes
 from ._optimise import finite_difference as finite_difference
+from ._optimise import gradient_check as gradient_check
 from ._optimise import lbfgs as lbfgs
 from ._optimise import make_optimizer as make_optimizer
 from ._optimise import nelder_mead as nelder_mead

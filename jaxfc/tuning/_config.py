@@ -174,6 +174,9 @@ class OptimizerSection(StrictModel):
     # for few tunables and reverse mode (each frame rematerialised) for many.
     gradient: Literal["auto", "reverse", "reverse_block", "reverse_store", "forward"] = "auto"
     block_frames: CountInt | None = None  # frames per block of "reverse_block"
+    # Before the run: the gradient against the objective's central differences along
+    # the steepest-descent and two random directions (jaxfc.tuning.gradient_check).
+    gradient_check: bool = True
 
 
 class BaselineSection(StrictModel):

@@ -594,6 +594,55 @@ def finite_difference(objective: Callable, z: dict, name: str, index=(), rel_ste
     return (float(objective(plus)) - float(objective(minus))) / (2 * h)
 
 
+def gradient_check(
+    value_and_grad: Callable,
+    value: Callable,
+    z,
+    directions: int = 2,
+    step: float = 0.02,
+    seed: int = 0,
+) -> dict:
+    """The gradient against the objective's own central differences at ``z``.
+
+    Along the steepest-descent direction and ``directions`` random ones (unit vectors in
+    the unconstrained parameters), the directional derivative ``g . d`` of
+    ``value_and_grad(z) -> ((value, aux), grad)`` is compared with ``(value(z + h d) -
+    value(z - h d)) / 2h`` (``h = step``). Each direction's error is ``|g . d - fd|``
+    over ``|g|``, the largest directional derivative there is, so a direction nearly
+    orthogonal to the gradient counts no more than one along it.
+
+    A gradient that disagrees with its objective's differences is a derivative of some
+    other function: typically a smooth surrogate whose band the integration step does
+    not resolve (a signal that crosses the band within one step contributes to the
+    integral by the step's sample points, and its derivative is a few spikes), so that
+    a descent direction is not one. Returns ``{"step", "gradient_norm", "directions":
+    [{"name", "gradient", "difference", "error"}], "worst_error"}``.
+    """
+    if directions < 0:
+        raise ValueError(f"gradient_check: directions = {directions} must be >= 0")
+    if not step > 0:
+        raise ValueError(f"gradient_check: step = {step} must be > 0")
+    x, unravel = ravel_pytree(z)
+    (_, _), g = value_and_grad(z)
+    g = np.asarray(ravel_pytree(g)[0], float)
+    norm = float(np.linalg.norm(g))
+    if not np.isfinite(norm) or norm == 0.0:
+        return {"step": step, "gradient_norm": norm, "directions": [], "worst_error": None}
+    rng = np.random.default_rng(seed)
+    dirs = [("steepest descent", -g / norm)]
+    for k in range(directions):
+        d = rng.standard_normal(x.size)
+        dirs.append((f"random {k + 1}", d / np.linalg.norm(d)))
+    rows = []
+    for name, d in dirs:
+        at = lambda a, d=d: unravel(jnp.asarray(np.asarray(x) + a * d, x.dtype))  # noqa: E731
+        fd = (float(value(at(step))) - float(value(at(-step)))) / (2 * step)
+        ad = float(g @ d)
+        rows.append({"name": name, "gradient": ad, "difference": fd, "error": abs(ad - fd) / norm})
+    worst = max(r["error"] for r in rows)
+    return {"step": step, "gradient_norm": norm, "directions": rows, "worst_error": worst}
+
+
 def cmaes(
     population_objective: Callable,
     z0,

@@ -202,6 +202,23 @@ def write_tuning_report(folder: Path, info: dict, rows: list[dict]) -> Path:
         f"{info['timings']['gradient_s']:.1f} s; {info['compiles']} compilations in all.",
         "",
     ]
+    checks = info.get("gradient_check") or {}
+    if any(c["directions"] for c in checks.values()):
+        lines += [
+            "Gradient check (the gradient along a unit direction d against the central "
+            f"difference of step {next(iter(checks.values()))['step']} in the unconstrained "
+            "parameters; the error is their difference over abs(g)):",
+            "",
+            "| point | direction | gradient . d | central difference | error / abs(g) |",
+            "|---|---|---|---|---|",
+        ]
+        for where, c in checks.items():
+            for r in c["directions"]:
+                lines.append(
+                    f"| {where} | {r['name']} | {r['gradient']:.4g} | {r['difference']:.4g} "
+                    f"| {r['error']:.2g} |"
+                )
+        lines.append("")
     stab = info.get("stability")
     if stab:
         lines += [

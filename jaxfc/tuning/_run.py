@@ -41,6 +41,7 @@ import csv
 import hashlib
 import json
 import time
+import warnings
 from pathlib import Path
 
 import jax
@@ -58,6 +59,7 @@ from ._objective import MARGIN_KEYS, MarginRequirement, Objective, StabilityGuar
 from ._optimise import (
     Acceptance,
     cmaes,
+    gradient_check,
     lbfgs,
     nelder_mead,
     optimise,
@@ -68,6 +70,8 @@ from ._optimise import (
 from ._parameters import Bounds, ParameterSpace
 from ._problem import TuningProblem, dispersed_cases
 from ._selection import select_on_held_out
+
+CHECK_TOLERANCE = 0.1  # gradient check: largest error (fraction of |g|) without a warning
 
 
 def build_problem(cfg: TuneConfig, base, study: S.StudyConfig):
@@ -312,6 +316,22 @@ def _at(tree, i):
     return jax.tree_util.tree_map(lambda x: x[i], tree)
 
 
+def _check_gradient(cfg: TuneConfig, problem: TuningProblem, z, where: str) -> dict:
+    """:func:`gradient_check` of the training objective at ``z``; warns when the gradient
+    disagrees with the central differences by more than :data:`CHECK_TOLERANCE`."""
+    check = gradient_check(problem.value_and_grad, problem.smooth_value, z)
+    if check["worst_error"] is not None and check["worst_error"] > CHECK_TOLERANCE:
+        warnings.warn(
+            f"tuning {cfg.tuning.name}: at the {where} the gradient disagrees with the "
+            f"objective's central differences by {check['worst_error']:.0%} of its norm "
+            f"(more than {CHECK_TOLERANCE:.0%}): its descent directions may not descend. A "
+            "smooth surrogate whose band the integration step does not resolve does this "
+            f"(objective.smoothing_band = {cfg.objective.smoothing_band}; docs/tuning.md)",
+            stacklevel=3,
+        )
+    return check
+
+
 def run_tuning(path, out_root="tuning", overrides=None, progress: bool = True) -> Path:
     """Tune as the tuning file at ``path`` says; returns the tuning folder."""
     from ._report import write_tuning_report
@@ -328,6 +348,12 @@ def run_tuning(path, out_root="tuning", overrides=None, progress: bool = True) -
     t0 = time.perf_counter()
     before = {"train": problem.evaluate(z0), "validation": problem.evaluate(z0, validation)}
     timings["score_start_s"] = time.perf_counter() - t0
+
+    checks = {}
+    if cfg.optimizer.steps > 0 and cfg.optimizer.gradient_check:
+        t0 = time.perf_counter()
+        checks["start"] = _check_gradient(cfg, problem, z0, "start")
+        timings["gradient_check_s"] = time.perf_counter() - t0
 
     bar = tqdm(
         total=cfg.optimizer.steps, desc=f"tune {cfg.tuning.name}", unit="step", disable=not progress
@@ -370,6 +396,11 @@ def run_tuning(path, out_root="tuning", overrides=None, progress: bool = True) -
             ],
         }
         timings["selection_s"] = time.perf_counter() - t0
+
+    if checks:
+        t0 = time.perf_counter()
+        checks["tuned"] = _check_gradient(cfg, problem, z_best, "tuned point")
+        timings["gradient_check_s"] += time.perf_counter() - t0
 
     t0 = time.perf_counter()
     after = {"train": problem.evaluate(z_best), "validation": problem.evaluate(z_best, validation)}
@@ -426,6 +457,7 @@ def run_tuning(path, out_root="tuning", overrides=None, progress: bool = True) -
             "case_evaluations": gradient_cases,
             **gradient,
         },
+        "gradient_check": checks or None,
         "stability": (
             {"start": problem.stability(z0), "tuned": problem.stability(z_best)}
             if problem.objective.stability is not None
