@@ -332,6 +332,7 @@ def compare(problem_key: str, args) -> dict:
     return {
         "problem": problem_key,
         "config": PROBLEMS[problem_key],
+        "overrides": overrides,
         "tunables": size,
         "gradient_mode": problem.gradient_mode,
         "train_cases": problem.train.size,
