@@ -775,6 +775,19 @@ def test_gradient_check_measures_a_wrong_derivative_and_refuses_bad_settings():
     wrong = SimpleNamespace(value_and_grad=vg, smooth_value=jax.jit(f))
     with pytest.warns(UserWarning, match=r"start the gradient disagrees .* by 33% .*band = 0\.05"):
         _check_gradient(cfg, wrong, z, "start")
+    # The CLI prints it as a jaxfc warning (no source line), and other warnings as before.
+    import io
+
+    from jaxfc.app._cli import _cli_warnings
+    from jaxfc.tuning._run import GradientCheckWarning
+
+    seen = []
+    shown = _cli_warnings(lambda *a: seen.append(a[0]))
+    out = io.StringIO()
+    shown(GradientCheckWarning("the gradient disagrees"), GradientCheckWarning, "f.py", 1, out)
+    shown(UserWarning("other"), UserWarning, "f.py", 1, out)
+    assert out.getvalue() == "jaxfc: warning: the gradient disagrees\n"
+    assert [str(m) for m in seen] == ["other"]
     fine = SimpleNamespace(value_and_grad=_toy(lambda z: jnp.sum(z["x"] ** 3)), smooth_value=f)
     with warnings.catch_warnings():
         warnings.simplefilter("error")

@@ -40,6 +40,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import warnings
 from importlib import resources
 from pathlib import Path
 
@@ -209,12 +210,31 @@ def _cmd_report(args) -> int:
     return 0
 
 
+def _cli_warnings(show):
+    """``show`` (a ``warnings.showwarning``) printing a tuning's gradient-check warning as
+    ``jaxfc: warning: ...`` (no source line), and any other warning as ``show`` does."""
+    from ..tuning._run import GradientCheckWarning
+
+    def shown(message, category, filename, lineno, file=None, line=None):
+        if issubclass(category, GradientCheckWarning):
+            print(f"jaxfc: warning: {message}", file=sys.stderr if file is None else file)
+        else:
+            show(message, category, filename, lineno, file, line)
+
+    return shown
+
+
 def _cmd_tune(args) -> int:
     from ..tuning._run import run_tuning
     from ..vehicles import PROJECT_CONFIGS
 
     path = Path(args.config) if args.config else PROJECT_CONFIGS.joinpath(*DEFAULT_TUNING)
-    folder = run_tuning(path, args.out, args.overrides, progress=not args.no_progress)
+    show = warnings.showwarning
+    warnings.showwarning = _cli_warnings(show)
+    try:
+        folder = run_tuning(path, args.out, args.overrides, progress=not args.no_progress)
+    finally:
+        warnings.showwarning = show
     info = json.loads((folder / "tuning.json").read_text())
     for split in ("train", "validation"):
         print(

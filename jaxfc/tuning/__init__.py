@@ -89,6 +89,7 @@ from ._config import StabilityGuardSpec as StabilityGuardSpec
 from ._config import TuneConfig as TuneConfig
 from ._config import TUNING_SECTIONS as TUNING_SECTIONS
 from ._config import TuningSection as TuningSection
+from ._run import GradientCheckWarning as GradientCheckWarning
 from ._run import build_problem as build_problem
 from ._run import run_tuning as run_tuning
 from ._run import selection_cases as selection_cases

@@ -74,6 +74,11 @@ from ._selection import select_on_held_out
 CHECK_TOLERANCE = 0.1  # gradient check: largest error (fraction of |g|) without a warning
 
 
+class GradientCheckWarning(UserWarning):
+    """The gradient disagrees with the objective's central differences
+    (:func:`~jaxfc.tuning.gradient_check`, beyond :data:`CHECK_TOLERANCE`)."""
+
+
 def build_problem(cfg: TuneConfig, base, study: S.StudyConfig):
     """``(problem, validation cases)`` of a validated tuning config; ``base`` a run or a
     landing config (:func:`load_tuning`)."""
@@ -327,6 +332,7 @@ def _check_gradient(cfg: TuneConfig, problem: TuningProblem, z, where: str) -> d
             f"(more than {CHECK_TOLERANCE:.0%}): its descent directions may not descend. A "
             "smooth surrogate whose band the integration step does not resolve does this "
             f"(objective.smoothing_band = {cfg.objective.smoothing_band}; docs/tuning.md)",
+            GradientCheckWarning,
             stacklevel=3,
         )
     return check
