@@ -52,16 +52,25 @@ def _z_of(problem, config_values: dict):
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--bands", default="0.05,0.1,0.15,0.2,0.3")
+    p.add_argument(
+        "--crossing",
+        action="store_true",
+        help="add the 'crossing' surrogate (objective.surrogate), which has no band",
+    )
     p.add_argument("--out", default=str(POINT.parent))
     a = p.parse_args()
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     point = json.loads(POINT.read_text())
     rows, checks = [], []
-    for band in [float(b) for b in a.bands.split(",") if b]:
-        cfg, base, study = load_tuning(
-            CONFIG, ["validation.cases=8", f"objective.smoothing_band={band}"]
-        )
+    variants = [("band", float(b)) for b in a.bands.split(",") if b]
+    if a.crossing:
+        variants.append(("crossing", None))
+    for surrogate, band in variants:
+        sets = ["validation.cases=8", f"objective.surrogate={surrogate}"]
+        if band is not None:
+            sets.append(f"objective.smoothing_band={band}")
+        cfg, base, study = load_tuning(CONFIG, sets)
         problem, _ = build_problem(cfg, base, study)
         flat, unravel = ravel_pytree(problem.space.initial(problem.loop))
         points = {
@@ -74,6 +83,7 @@ def main() -> None:
             (_, aux), _ = problem.value_and_grad(z)
             rows.append(
                 {
+                    "surrogate": surrogate,
                     "band": band,
                     "point": name,
                     "gradient_norm": check["gradient_norm"],
@@ -85,9 +95,9 @@ def main() -> None:
                     "smooth_objective": scored["smooth"],
                 }
             )
-            checks.append({"band": band, "point": name, **check})
+            checks.append({"surrogate": surrogate, "band": band, "point": name, **check})
             print(
-                f"band {band}: {name}: error {check['worst_error']:.3f} of |g|, along "
+                f"{surrogate} {band}: {name}: error {check['worst_error']:.3f} of |g|, along "
                 f"steepest descent {rows[-1]['steepest_descent_gradient']:.4g} against "
                 f"{rows[-1]['steepest_descent_difference']:.4g}",
                 file=sys.stderr,
@@ -95,6 +105,7 @@ def main() -> None:
     record = {"point": point, "rows": rows, "checks": checks}
     (out / "surrogate_band.json").write_text(json.dumps(record, indent=1))
     columns = {
+        "surrogate": "Surrogate",
         "band": "Band (fraction of the rate limit)",
         "point": "Point",
         "worst_error": "Worst error / abs(g)",

@@ -498,6 +498,15 @@ def test_a_population_batch_gives_each_candidate_its_result_bit_for_bit(small_pr
             r"baseline\.sigma = 0\.5: only for baseline\.method = 'cmaes'",
         ),
         (
+            ["objective.surrogate=sigmoid"],
+            r"objective\.surrogate = 'sigmoid': Input should be 'band' or 'crossing'",
+        ),
+        (
+            ["objective.surrogate=crossing", "objective.smoothing_band=0.1"],
+            r"objective\.smoothing_band = 0\.1: only for objective\.surrogate = 'band' "
+            r"\(surrogate is 'crossing', which has no band\)",
+        ),
+        (
             ["objective.stability_guard.times_s=[]"],
             r"objective\.stability_guard\.times_s: give at least one time",
         ),
@@ -770,11 +779,16 @@ def test_gradient_check_measures_a_wrong_derivative_and_refuses_bad_settings():
     from jaxfc.tuning._run import _check_gradient
 
     cfg = SimpleNamespace(
-        tuning=SimpleNamespace(name="toy"), objective=SimpleNamespace(smoothing_band=0.05)
+        tuning=SimpleNamespace(name="toy"),
+        objective=SimpleNamespace(smoothing_band=0.05, surrogate="band"),
     )
     wrong = SimpleNamespace(value_and_grad=vg, smooth_value=jax.jit(f))
     with pytest.warns(UserWarning, match=r"start the gradient disagrees .* by 33% .*band = 0\.05"):
         _check_gradient(cfg, wrong, z, "start")
+    cfg.objective.surrogate = "crossing"
+    with pytest.warns(UserWarning, match=r"by 33% .*rough on the check's scale"):
+        _check_gradient(cfg, wrong, z, "start")
+    cfg.objective.surrogate = "band"
     # The CLI prints it as a jaxfc warning (no source line), and other warnings as before.
     import io
 

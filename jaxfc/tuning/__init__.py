@@ -38,6 +38,7 @@ from ._parameters import TUNABLE_TABLES as TUNABLE_TABLES
 from ._parameters import TUNABLES as TUNABLES
 from ._objective import aggregate as aggregate
 from ._objective import case_terms as case_terms
+from ._objective import crossing_fraction as crossing_fraction
 from ._objective import crossings as crossings
 from ._objective import LANDING_TERMS as LANDING_TERMS
 from ._objective import MARGIN_KEYS as MARGIN_KEYS
@@ -49,6 +50,7 @@ from ._objective import PITCH_TERMS as PITCH_TERMS
 from ._objective import stability_penalty as stability_penalty
 from ._objective import StabilityGuard as StabilityGuard
 from ._objective import SURROGATE_INTEGRALS as SURROGATE_INTEGRALS
+from ._objective import SURROGATES as SURROGATES
 from ._objective import SurrogateLoop as SurrogateLoop
 from ._objective import TERM_SETS as TERM_SETS
 from ._objective import TERMS as TERMS

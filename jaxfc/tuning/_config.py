@@ -22,6 +22,8 @@ rule. Example (``configs/tuning/`` has annotated ones)::
     [objective]
     aggregation = "cvar"        # "mean", "worst_k" (with k), "cvar" (with alpha)
     alpha = 0.9
+    surrogate = "crossing"      # time on a limit while tuning: "band" (a logistic band
+                                # of smoothing_band below the limit) or "crossing"
     [objective.weights]
     iae = 1.0
     time_on_rate_limit = 1.0
@@ -129,6 +131,7 @@ class ObjectiveSection(StrictModel):
     alpha: Annotated[float, Field(ge=0, lt=1)] = 0.9
     divergence_penalty: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 100.0
     smoothing_band: Annotated[float, Field(gt=0, lt=1)] = 0.05
+    surrogate: Literal["band", "crossing"] = "band"
     margins: MarginSpec | None = None
     stability_guard: StabilityGuardSpec | None = None
 
@@ -223,6 +226,11 @@ def _check(cfg: TuneConfig, source: str, kind: str = "pitch") -> None:
     ):
         raise ConfigError(
             f"{source}: objective.weights = {o.weights}: give at least one positive weight"
+        )
+    if o.surrogate != "band" and "smoothing_band" in o.model_fields_set:
+        raise ConfigError(
+            f"{source}: objective.smoothing_band = {o.smoothing_band}: only for "
+            f"objective.surrogate = 'band' (surrogate is {o.surrogate!r}, which has no band)"
         )
     if o.aggregation == "worst_k" and o.k > cfg.train.cases:
         raise ConfigError(

@@ -28,6 +28,16 @@ tuning, the gradient objective uses
 
 (``sigma`` the logistic function, ``b`` the band, 5 % of the limit by default: a
 deflection on its limit counts 0.98, one 5 % below counts 0.5, one 10 % below 0.02).
+The band must be wide enough for the integration step to resolve it: a signal crossing it
+within a step enters the integral through the step's nodes alone, and the derivative of
+that sum is a few spikes. The ``"crossing"`` surrogate (``Objective.surrogate``) needs no
+band: at each evaluation it takes the fraction of the step-long window ``[t - h/2, t +
+h/2]`` in which the indicator's argument ``g = |x| - L(1 - tol)``, moving at its own rate
+``dg/dt`` (the actuator's derivative pushed through it, one ``jvp``), is on the limit
+(:func:`crossing_fraction`). A ramp through the limit then rises linearly over one step,
+centred on the crossing, and its trapezoidal integral is the time past the crossing
+wherever the crossing falls between the nodes: the exact time on the limit, with the
+crossing time's derivative, and nothing counted below the limit.
 The integrals beyond the limits have useful gradients as they stand: the command beyond
 the position limit ``int max(0, |delta_c| - L) dt`` and the rate a first-order actuator
 of the same bandwidth would demand beyond the rate limit
@@ -54,8 +64,13 @@ from ..loops._landing import LANDING_METRICS
 from ..loops._pitch import PITCH_METRICS, PitchClosedLoop
 from ..loops._pitch_metrics import ANGLE_METRICS, UNITS
 from ..sim._simulate import BatchedSystem, simulate
-from ..sim._system import AbstractWrappedSystem, Metric
+from ..sim._system import LIMIT_TOLERANCE, AbstractWrappedSystem, Metric
 
+SURROGATES = {
+    "band": "a logistic function of the distance to the limit, over a band below it",
+    "crossing": "the limit indicator averaged over one step along its argument's rate",
+}
+"""The smooth stand-ins for the time-on-limit indicators (module docstring)."""
 SURROGATE_INTEGRALS = (
     "smooth_time_on_position_limit",
     "smooth_time_on_rate_limit",
@@ -137,16 +152,20 @@ class SurrogateLoop(AbstractWrappedSystem):
 
     Attributes:
         system: the closed loop (:class:`~jaxfc.loops.PitchClosedLoop`).
-        band: the smoothing band ``b`` as a fraction of the limit.
+        band: the smoothing band ``b`` as a fraction of the limit (``"band"`` only).
         integrals: static; the surrogate integrals to integrate, a subset of
             :data:`SURROGATE_INTEGRALS` in its order (:meth:`Objective.surrogates`: a
             flight integrates only those its objective reads, each integrand costing
             every vector-field evaluation of every case).
+        surrogate: static; the time-on-limit surrogate, a key of :data:`SURROGATES`.
+        step: static; the integration step ``h`` (s) of the ``"crossing"`` surrogate.
     """
 
     system: PitchClosedLoop
     band: float = eqx.field(static=True, default=0.05)
     integrals: tuple[str, ...] = eqx.field(static=True, default=SURROGATE_INTEGRALS)
+    surrogate: str = eqx.field(static=True, default="band")
+    step: float | None = eqx.field(static=True, default=None)
     metrics: ClassVar[tuple[Metric, ...]] = PITCH_METRICS
 
     def __check_init__(self):
@@ -155,34 +174,71 @@ class SurrogateLoop(AbstractWrappedSystem):
                 f"SurrogateLoop: integrals {self.integrals} must be names of "
                 f"SURROGATE_INTEGRALS {SURROGATE_INTEGRALS}, in that order"
             )
+        if self.surrogate not in SURROGATES:
+            raise ValueError(
+                f"SurrogateLoop: surrogate {self.surrogate!r} unknown; use "
+                + " or ".join(repr(k) for k in SURROGATES)
+            )
+        if self.surrogate == "crossing" and not (self.step is not None and self.step > 0):
+            raise ValueError(
+                f"SurrogateLoop: step = {self.step}: the 'crossing' surrogate needs the "
+                "integration step (s), > 0"
+            )
 
     def init(self):
         return {**self.system.init(), "tuning": jnp.zeros(len(self.integrals))}
 
+    def _near(self, x, dx, kind: int):
+        """The smooth stand-in for the indicator of the actuator state ``x`` (rate ``dx``)
+        on its position (``kind`` 0) or rate (1) limit (module docstring)."""
+        act = self.system.actuator
+        value = (lambda s: jnp.abs(act.deflection(s)), lambda s: jnp.abs(act.rate(s)))[kind]
+        limit = (act.position_limit, act.rate_limit)[kind]
+        if self.surrogate == "band":
+            b = self.band
+            return jax.nn.sigmoid((value(x) / limit - 1.0 + b) / (b / 4.0))
+        # The fraction of the step-long window centred here in which the limit
+        # indicator's argument, moving at its own rate, is on the limit.
+        g, g_dot = jax.jvp(value, (x,), (dx,))
+        return crossing_fraction(g - limit * (1.0 - LIMIT_TOLERANCE), g_dot, self.step)
+
     def vector_field(self, t, y, meas):
         lp, act = self.system, self.system.actuator
         dy = lp.vector_field(t, y, meas)
-        delta = act.deflection(y["actuator"])
-        b = self.band
-        near = lambda x, limit: jax.nn.sigmoid((jnp.abs(x) / limit - 1.0 + b) / (b / 4.0))  # noqa: E731
+        x, dx = y["actuator"], dy["actuator"]
         need = set(self.integrals)
         if need & {"position_limit_excess", "rate_limit_excess"}:
             seen = lp.autopilot_input(y, meas, t)
             delta_c = lp.controller.command(t, y["controller"], seen, lp.command(t))
         rates = {}
         if "smooth_time_on_position_limit" in need:
-            rates["smooth_time_on_position_limit"] = near(delta, act.position_limit)
+            rates["smooth_time_on_position_limit"] = self._near(x, dx, 0)
         if "smooth_time_on_rate_limit" in need:
-            rates["smooth_time_on_rate_limit"] = near(act.rate(y["actuator"]), act.rate_limit)
+            rates["smooth_time_on_rate_limit"] = self._near(x, dx, 1)
         if "position_limit_excess" in need:
             rates["position_limit_excess"] = jax.nn.relu(jnp.abs(delta_c) - act.position_limit)
         if "rate_limit_excess" in need:
             demand = act.natural_frequency * jnp.abs(
-                jnp.clip(delta_c, -act.position_limit, act.position_limit) - delta
+                jnp.clip(delta_c, -act.position_limit, act.position_limit) - act.deflection(x)
             )
             rates["rate_limit_excess"] = jax.nn.relu(demand - act.rate_limit)
         dy["tuning"] = jnp.stack([rates[n] for n in self.integrals])
         return dy
+
+
+def crossing_fraction(g, g_dot, h):
+    """The fraction of the window ``[t - h/2, t + h/2]`` in which ``g + (s - t) g_dot >= 0``:
+    the indicator ``[g >= 0]`` averaged over one step ``h`` along its argument's own rate.
+
+    A ramp through zero gives a linear rise of width ``h`` centred on the crossing, whose
+    trapezoidal integral on a grid of spacing ``h`` is the time after the crossing,
+    wherever the crossing falls between the nodes; its derivative is the crossing time's.
+    Away from a crossing (``|g| >= |g_dot| h / 2``) it is the indicator itself.
+    """
+    span = jnp.abs(g_dot) * h
+    inside = 2.0 * jnp.abs(g) < span
+    safe = jnp.where(inside, span, 1.0)
+    return jnp.where(inside, 0.5 + g / safe, (g >= 0).astype(jnp.result_type(g)))
 
 
 def case_terms(
@@ -390,6 +446,7 @@ class Objective:
         band: the surrogates' smoothing band (fraction of the limit).
         stability: a :class:`StabilityGuard`, or ``None``.
         kind: the loop kind (:data:`TERM_SETS`) whose terms ``weights`` names.
+        surrogate: the time-on-limit surrogate, a key of :data:`SURROGATES`.
     """
 
     weights: dict = field(default_factory=lambda: {"iae": 1.0})
@@ -401,8 +458,14 @@ class Objective:
     band: float = 0.05
     stability: StabilityGuard | None = None
     kind: str = "pitch"
+    surrogate: str = "band"
 
     def __post_init__(self):
+        if self.surrogate not in SURROGATES:
+            raise ValueError(
+                f"objective surrogate {self.surrogate!r} unknown; use "
+                + " or ".join(repr(k) for k in SURROGATES)
+            )
         if self.kind not in TERM_SETS:
             raise ValueError(f"loop kind {self.kind!r} unknown; kinds: {', '.join(TERM_SETS)}")
         units = self.terms.units
@@ -449,9 +512,11 @@ class Objective:
         n = keys.shape[0]
         if integrals:
             system = BatchedSystem(
-                SurrogateLoop(loop, self.band, integrals),
+                SurrogateLoop(loop, self.band, integrals, self.surrogate, dt),
                 values,
-                lambda s, v: SurrogateLoop(apply(s.system, v), s.band, s.integrals),
+                lambda s, v: SurrogateLoop(
+                    apply(s.system, v), s.band, s.integrals, s.surrogate, s.step
+                ),
                 n,
             )
         else:

@@ -127,6 +127,7 @@ def build_problem(cfg: TuneConfig, base, study: S.StudyConfig):
         o.smoothing_band,
         guard,
         kind.name,
+        o.surrogate,
     )
     spec = S.build_spec(study, kind.name) if study.dispersions else None
     train = dispersed_cases(spec, cfg.train.seed, cfg.train.cases, loop)
@@ -326,12 +327,22 @@ def _check_gradient(cfg: TuneConfig, problem: TuningProblem, z, where: str) -> d
     disagrees with the central differences by more than :data:`CHECK_TOLERANCE`."""
     check = gradient_check(problem.value_and_grad, problem.smooth_value, z)
     if check["worst_error"] is not None and check["worst_error"] > CHECK_TOLERANCE:
+        o = cfg.objective
+        if o.surrogate == "band":
+            cause = (
+                "A smooth surrogate whose band the integration step does not resolve does this "
+                f"(objective.smoothing_band = {o.smoothing_band}; objective.surrogate = "
+                "'crossing' needs no band; docs/tuning.md)"
+            )
+        else:
+            cause = (
+                "An objective rough on the check's scale does this, e.g. where limits are "
+                "touched and left (objective.surrogate = 'crossing'; docs/tuning.md)"
+            )
         warnings.warn(
             f"tuning {cfg.tuning.name}: at the {where} the gradient disagrees with the "
             f"objective's central differences by {check['worst_error']:.0%} of its norm "
-            f"(more than {CHECK_TOLERANCE:.0%}): its descent directions may not descend. A "
-            "smooth surrogate whose band the integration step does not resolve does this "
-            f"(objective.smoothing_band = {cfg.objective.smoothing_band}; docs/tuning.md)",
+            f"(more than {CHECK_TOLERANCE:.0%}): its descent directions may not descend. " + cause,
             GradientCheckWarning,
             stacklevel=3,
         )
