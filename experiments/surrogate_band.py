@@ -1,7 +1,7 @@
 """How wide the rate-limit surrogate's band must be for its gradient to be the derivative
 of the objective: problem (b)'s gradient against its own central differences, per band.
 
-    python experiments/surrogate_band.py [--bands 0.05,0.1,0.15,0.2,0.3] [--out DIR]
+    python experiments/surrogate_band.py [--bands 0.05,0.1,0.15,0.2,0.3] [--crossing] [--out DIR]
 
 Problem (b) (``configs/tuning/flexible_schedule.toml``: 24 tunables, 32 training cases,
 100 s flights at the 2 ms Heun step) with ``objective.smoothing_band`` set to each band,
@@ -11,6 +11,9 @@ point.json``), where that run ended. At each: :func:`jaxfc.tuning.gradient_check
 (steepest descent and two random unit directions in the unconstrained parameters,
 central differences of step 0.02), the smooth time-near-the-rate-limit term and the
 exact time on the rate limit (s, mean over the cases).
+
+With ``--crossing`` it also checks the ``"crossing"`` surrogate (``objective.surrogate``),
+which has no band (``results/surrogate_band/crossing/``: ``--bands "" --crossing``).
 
 Writes ``table.md`` and ``surrogate_band.json`` to ``--out``
 (``experiments/results/surrogate_band/``); prints the table.

@@ -652,7 +652,11 @@ def test_the_comparison_problems_have_the_sizes_and_objectives_they_state():
     for name in ("flexible_adaptive_pd", "flexible_schedule", "flexible_schedule_cvar"):
         cfg, base, study = load_tuning(ROOT / "configs" / "tuning" / f"{name}.toml")
         problem, validation = build_problem(cfg, base, study)
-        sizes[name] = (problem.space.size(problem.loop), cfg.objective.aggregation)
+        sizes[name] = (
+            problem.space.size(problem.loop),
+            cfg.objective.aggregation,
+            problem.objective.surrogate,
+        )
         if name == "flexible_schedule":
             assert validation.size == 256 and problem.train.size == 32
             assert problem.gradient_mode == "reverse"
@@ -669,9 +673,9 @@ def test_the_comparison_problems_have_the_sizes_and_objectives_they_state():
                 ):
                     assert np.asarray(a).tobytes() == np.asarray(b).tobytes()
     assert sizes == {
-        "flexible_adaptive_pd": (5, "mean"),
-        "flexible_schedule": (24, "mean"),
-        "flexible_schedule_cvar": (24, "cvar"),
+        "flexible_adaptive_pd": (5, "mean", "band"),
+        "flexible_schedule": (24, "mean", "crossing"),
+        "flexible_schedule_cvar": (24, "cvar", "crossing"),
     }
 
 
