@@ -59,9 +59,9 @@ def test_the_fraction_is_the_indicator_away_from_a_crossing_and_finite_on_a_plat
 
 
 def _limit_time(surrogate, band=0.005):
-    """Eight ramps ``p t + phase`` crossing a limit at 1 within 50 trapezoidal steps (the
-    toy of tests/test_tuning_methods.py), counted by the band or the crossing surrogate,
-    plus a bowl."""
+    """A toy of the rate-limit surrogate: eight ramps ``p t + phase`` crossing a limit at 1
+    within a flight of 50 trapezoidal steps, counted by the logistic band (the time within
+    ``band`` of the limit) or the crossing surrogate, plus a bowl."""
     t = jnp.linspace(0.0, 1.0, 51)
     phase = jnp.asarray(np.random.default_rng(1).uniform(0.0, 0.5, 8))
 
@@ -81,6 +81,18 @@ def _limit_time(surrogate, band=0.005):
         return (v, {}), g
 
     return vg, jax.jit(f)
+
+
+def test_gradient_check_flags_a_surrogate_band_the_step_does_not_resolve():
+    """A signal crossing the band within a fraction of a step (band 0.5 %: the surrogate's
+    argument moves by 20 a step) is counted by the step's sample points alone: the
+    derivative is a few spikes and disagrees with the differences by 10-70 % of |g|. With
+    the band resolved (20 %: half a unit a step) they agree to 0.1 %."""
+    points = [{"p": jnp.array([p, 0.3])} for p in (1.0, 1.1, 1.3, 1.45)]
+    narrow = [gradient_check(*_limit_time("band", 0.005), z)["worst_error"] for z in points]
+    wide = [gradient_check(*_limit_time("band", 0.2), z)["worst_error"] for z in points]
+    assert min(narrow) > 0.1
+    assert max(wide) < 0.01
 
 
 def test_the_crossing_surrogates_gradient_is_its_derivative_where_a_narrow_band_fails():

@@ -726,39 +726,6 @@ def test_the_comparison_keeps_no_result_of_an_evaluation_started_after_the_budge
     assert [p["z"] for p in rec.points] == ["early"] and rec.best == 2.0
 
 
-def _limit_time(band):
-    """A toy of the rate-limit surrogate: eight signals ``p t + phase`` crossing a limit
-    at 1 within a flight of 50 trapezoidal steps, the time spent within ``band`` of the
-    limit counted by the logistic surrogate, plus a bowl."""
-    t = jnp.linspace(0.0, 1.0, 51)
-    phase = jnp.asarray(np.random.default_rng(1).uniform(0.0, 0.5, 8))
-
-    def f(z):
-        p = z["p"]
-        s = jax.nn.sigmoid((p[0] * t[None, :] + phase[:, None] - 1.0 + band) / (band / 4))
-        near = jnp.mean(jnp.sum((s[:, 1:] + s[:, :-1]) / 2 * 0.02, axis=1))
-        return near + 0.3 * (p[0] - 1.2) ** 2 + 0.1 * p[1] ** 2
-
-    @jax.jit
-    def vg(z):
-        v, g = jax.value_and_grad(f)(z)
-        return (v, {}), g
-
-    return vg, jax.jit(f)
-
-
-def test_gradient_check_flags_a_surrogate_band_the_step_does_not_resolve():
-    """A signal crossing the band within a fraction of a step (band 0.5 %: the surrogate's
-    argument moves by 20 a step) is counted by the step's sample points alone: the
-    derivative is a few spikes and disagrees with the differences by 10-70 % of |g|. With
-    the band resolved (20 %: half a unit a step) they agree to 0.1 %."""
-    points = [{"p": jnp.array([p, 0.3])} for p in (1.0, 1.1, 1.3, 1.45)]
-    narrow = [gradient_check(*_limit_time(0.005), z)["worst_error"] for z in points]
-    wide = [gradient_check(*_limit_time(0.2), z)["worst_error"] for z in points]
-    assert min(narrow) > 0.1
-    assert max(wide) < 0.01
-
-
 def test_gradient_check_measures_a_wrong_derivative_and_refuses_bad_settings():
     @jax.custom_jvp
     def cube(x):

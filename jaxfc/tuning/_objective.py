@@ -71,6 +71,13 @@ SURROGATES = {
     "crossing": "the limit indicator averaged over one step along its argument's rate",
 }
 """The smooth stand-ins for the time-on-limit indicators (module docstring)."""
+
+
+def _check_surrogate(name: str, what: str) -> None:
+    if name not in SURROGATES:
+        raise ValueError(f"{what} {name!r} unknown; use " + " or ".join(map(repr, SURROGATES)))
+
+
 SURROGATE_INTEGRALS = (
     "smooth_time_on_position_limit",
     "smooth_time_on_rate_limit",
@@ -174,11 +181,7 @@ class SurrogateLoop(AbstractWrappedSystem):
                 f"SurrogateLoop: integrals {self.integrals} must be names of "
                 f"SURROGATE_INTEGRALS {SURROGATE_INTEGRALS}, in that order"
             )
-        if self.surrogate not in SURROGATES:
-            raise ValueError(
-                f"SurrogateLoop: surrogate {self.surrogate!r} unknown; use "
-                + " or ".join(repr(k) for k in SURROGATES)
-            )
+        _check_surrogate(self.surrogate, "SurrogateLoop: surrogate")
         if self.surrogate == "crossing" and not (self.step is not None and self.step > 0):
             raise ValueError(
                 f"SurrogateLoop: step = {self.step}: the 'crossing' surrogate needs the "
@@ -461,11 +464,7 @@ class Objective:
     surrogate: str = "band"
 
     def __post_init__(self):
-        if self.surrogate not in SURROGATES:
-            raise ValueError(
-                f"objective surrogate {self.surrogate!r} unknown; use "
-                + " or ".join(repr(k) for k in SURROGATES)
-            )
+        _check_surrogate(self.surrogate, "objective surrogate")
         if self.kind not in TERM_SETS:
             raise ValueError(f"loop kind {self.kind!r} unknown; kinds: {', '.join(TERM_SETS)}")
         units = self.terms.units
