@@ -346,7 +346,7 @@ def compare(problem_key: str, args) -> dict:
             "diverged": int(round(start["diverged"] * validation.size)),
         },
         "methods": results,
-        "_cfg": (cfg, base, study, problem.space),
+        "_cfg": (cfg, base, study, problem.space, problem.loop),
     }
 
 
@@ -482,12 +482,12 @@ def _keep_earlier_methods(result: dict, path: Path) -> None:
 def write(result: dict, out: Path) -> Path:
     """The problem's folder: tuned configs and their studies, the trace and
     ``compare.json``; then :func:`report`."""
-    cfg, base, study, space = result.pop("_cfg")
+    cfg, base, study, space, loop = result.pop("_cfg")
     folder = out / result["problem"]
     folder.mkdir(parents=True, exist_ok=True)
     for method, r in result["methods"].items():
         name = f"{cfg.tuning.name}-{method}"
-        tuned = tuned_config(base, space, _final(r["points"])["z"], name)
+        tuned = tuned_config(base, space, _final(r["points"])["z"], name, loop=loop)
         (folder / f"tuned_{method}.toml").write_text(
             tomli_w.dumps(tuning_kind_of(tuned).portable(tuned))
         )
@@ -496,7 +496,7 @@ def write(result: dict, out: Path) -> Path:
         s["study"]["base"] = f"tuned_{method}.toml"
         (folder / f"study_{method}.toml").write_text(tomli_w.dumps(s))
         for p in r["points"]:
-            p["config_values"] = space.config_values(p.pop("z"))
+            p["config_values"] = space.config_values(p.pop("z"), loop)
     _keep_earlier_methods(result, folder / "compare.json")
     result["devices"] = [str(d) for d in jax.devices()]
     result["cpus"] = os.cpu_count()

@@ -47,6 +47,14 @@ SMALL = [
             ["tunables.gamma.lower=-1.0"],
             r"tunables\.gamma\.lower = -1\.0: Input should be greater than 0",
         ),
+        (
+            ["tunables.omega.floor_load=0.9"],
+            r"tunables\.omega\.floor_load = 0\.9: only theta_max has a floor",
+        ),
+        (
+            ["tunables.theta_max.floor_load=0.99"],
+            r"tunables\.theta_max\.floor_load = 0\.99: must be below 0\.98",
+        ),
         (["objective.weights.iea=1.0"], r"objective\.weights\.iea: unknown term"),
         (
             ["objective.aggregation=worst_k", "objective.k=9"],

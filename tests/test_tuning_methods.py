@@ -656,6 +656,7 @@ def test_the_comparison_problems_have_the_sizes_and_objectives_they_state():
             problem.space.size(problem.loop),
             cfg.objective.aggregation,
             problem.objective.surrogate,
+            problem.space.floor_load,
         )
         if name == "flexible_schedule":
             assert validation.size == 256 and problem.train.size == 32
@@ -673,16 +674,17 @@ def test_the_comparison_problems_have_the_sizes_and_objectives_they_state():
                 ):
                     assert np.asarray(a).tobytes() == np.asarray(b).tobytes()
     assert sizes == {
-        "flexible_adaptive_pd": (5, "mean", "band"),
-        "flexible_schedule": (24, "mean", "crossing"),
-        "flexible_schedule_cvar": (24, "cvar", "crossing"),
+        "flexible_adaptive_pd": (5, "mean", "band", None),
+        "flexible_schedule": (24, "mean", "crossing", 0.97),
+        "flexible_schedule_cvar": (24, "cvar", "crossing", 0.97),
     }
 
 
 def test_a_design_leaving_the_projections_inner_set_is_penalised_and_zero_inside():
     """Re-matching the initial gains to a tuned reference model can push them out of the
     ellipsoidal projection's inner set (a config jaxfc.config refuses): the objective's
-    penalty is zero while their load stays under PROJECTION_LOAD and grows past it."""
+    penalty is zero while their load stays under PROJECTION_LOAD and grows past it; with
+    (b)'s floor on the bound the load stays at the floor's and the penalty at zero."""
     from jaxfc.tuning import PROJECTION_LOAD, build_problem, load_tuning, projection_load
 
     cfg, base, study = load_tuning(
@@ -697,14 +699,23 @@ def test_a_design_leaving_the_projections_inner_set_is_penalised_and_zero_inside
     assert float(projection_load(start)) == pytest.approx(want, rel=1e-6)
     assert float(problem._margins(start, problem.crossings(z0))[0]) == 0.0
     # A faster reference model at lift-off re-matches larger gains: past the load limit.
-    values = problem.space.to_values(z0)
+    # (b) floors the bound at the gains' need (tunables.theta_max.floor_load); the same
+    # tunables without the floor:
+    floored = problem.space
+    free = type(floored)(*(getattr(floored, f) for f in ("names", "bounds", "design_time")))
+    values = free.to_values(z0)
     omega = np.asarray(values["omega"]).copy()
     omega[0] = 7.5
-    tuned = problem.space.apply(problem.loop, problem.space.from_values({**values, "omega": omega}))
+    z = free.from_values({**values, "omega": omega})
+    tuned = free.apply(problem.loop, z)
     load = float(projection_load(tuned))
     assert load > 1.0  # jaxfc.config would refuse this design
     penalty = float(problem._margins(tuned, problem.crossings(z0))[0])
     assert penalty == pytest.approx(1.0e4 * (load - PROJECTION_LOAD) ** 2, rel=1e-5)
+    # With the floor the bound follows the gains: the load stays at the floor's, no penalty.
+    tuned = floored.apply(problem.loop, z)
+    assert float(projection_load(tuned)) == pytest.approx(floored.floor_load, rel=1e-5)
+    assert float(problem._margins(tuned, problem.crossings(z0))[0]) == 0.0
 
 
 def test_the_comparison_keeps_no_result_of_an_evaluation_started_after_the_budget():

@@ -344,7 +344,9 @@ def matching_gains(
     return gains[:, None]
 
 
-def _projection(controller: MRAC) -> ProjectionLaw | None:
+def projection_law(controller: MRAC) -> ProjectionLaw | None:
+    """The ellipsoidal projection (:class:`~jaxfc.adaptation.ProjectionLaw`) anywhere in
+    the chain of ``controller``'s update-law wrappers, or ``None``."""
     return next((w for w in law_chain(controller.law) if isinstance(w, ProjectionLaw)), None)
 
 
@@ -353,7 +355,7 @@ def projection_loads(controller: MRAC):
     update law projects onto an ellipsoid (:class:`~jaxfc.adaptation.ProjectionLaw`,
     anywhere in its chain of wrappers): the matched gains' share of the projection's inner
     set, which Lemma 3.2 needs below 1 (traceable; ``None`` without such a projection)."""
-    law = _projection(controller)
+    law = projection_law(controller)
     if law is None:
         return None
     columns = jnp.linalg.norm(controller.initial_gains, axis=0)
@@ -368,7 +370,7 @@ def projection_headroom(controller: MRAC) -> tuple[float, float] | None:
     loads = projection_loads(controller)
     if loads is None or isinstance(loads, jax.core.Tracer):
         return None
-    law, loads = _projection(controller), np.asarray(loads)
+    law, loads = projection_law(controller), np.asarray(loads)
     j = int(np.argmax(loads))
     norm = float(np.linalg.norm(np.asarray(controller.initial_gains)[:, j]))
     theta_max = np.broadcast_to(np.asarray(law.theta_max), loads.shape)[j]
@@ -381,7 +383,7 @@ def check_projection(controller: MRAC) -> MRAC:
     headroom = projection_headroom(controller)
     if headroom is not None and headroom[0] > headroom[1]:
         norm, inner = headroom
-        eps = float(_projection(controller).epsilon)
+        eps = float(projection_law(controller).epsilon)
         raise ValueError(
             f"the initial (matched) gains have norm {norm:.4g}, outside the projection's "
             f"inner set |Theta| <= theta_max / sqrt(1 + eps) = {inner:.4g}; raise theta_max "

@@ -27,6 +27,8 @@ rematerialised): :func:`~jaxfc.sim.simulate` says how each mode keeps the flight
 """
 
 from ._parameters import Bounds as Bounds
+from ._parameters import FLOOR_WIDTH as FLOOR_WIDTH
+from ._parameters import floor_projection_bound as floor_projection_bound
 from ._parameters import get_parameters as get_parameters
 from ._parameters import LANDING_TUNABLES as LANDING_TUNABLES
 from ._parameters import ParameterSpace as ParameterSpace

@@ -101,10 +101,14 @@ class TuningSection(StrictModel):
 
 
 class BoundsSpec(StrictModel):
-    """Open interval of a tunable, in its config unit (``None``: unbounded)."""
+    """Open interval of a tunable, in its config unit (``None``: unbounded); for
+    ``theta_max`` also ``floor_load``: the bound is floored smoothly at the matched gains'
+    need, so their projection load stays at most ``floor_load``
+    (:func:`~jaxfc.tuning.floor_projection_bound`)."""
 
     lower: PositiveFloat | None = None
     upper: PositiveFloat | None = None
+    floor_load: PositiveFloat | None = None
 
 
 class MarginSpec(StrictModel):
@@ -209,6 +213,21 @@ class TuneConfig(StrictModel):
         return self.model_dump(mode="json", exclude_none=True)
 
 
+def _check_floor(name: str, load: float, source: str) -> None:
+    from ._problem import PROJECTION_LOAD
+
+    if name != "theta_max":
+        raise ConfigError(
+            f"{source}: tunables.{name}.floor_load = {load}: only theta_max has a floor "
+            "(the projection bound floored at the matched gains' need)"
+        )
+    if not load < PROJECTION_LOAD:
+        raise ConfigError(
+            f"{source}: tunables.theta_max.floor_load = {load}: must be below "
+            f"{PROJECTION_LOAD}, where the objective's projection-load penalty starts"
+        )
+
+
 def _check(cfg: TuneConfig, source: str, kind: str = "pitch") -> None:
     from ._kinds import TUNING_KINDS
 
@@ -218,6 +237,8 @@ def _check(cfg: TuneConfig, source: str, kind: str = "pitch") -> None:
             raise ConfigError(
                 f"{source}: tunables.{name}: upper ({b.upper}) must exceed lower ({b.lower})"
             )
+        if b.floor_load is not None:
+            _check_floor(name, b.floor_load, source)
     o = cfg.objective
     if (
         not any(w > 0 for w in o.weights.values())

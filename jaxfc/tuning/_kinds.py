@@ -142,8 +142,9 @@ class TuningKind(abc.ABC):
         """The config section the tuned numbers are written to."""
 
     @abc.abstractmethod
-    def tuned_config(self, base, space, z, name: str, controller: str | None = None):
-        """The base config with the tuned numbers, validated."""
+    def tuned_config(self, base, space, z, name: str, controller: str | None = None, loop=None):
+        """The base config with the tuned numbers, validated (``loop``: the base closed
+        loop, when the numbers depend on it, :meth:`ParameterSpace.config_values`)."""
 
     @abc.abstractmethod
     def portable(self, config) -> dict:
@@ -255,9 +256,11 @@ class PitchTuning(TuningKind):
     def section(self, cfg):
         return "controller"
 
-    def tuned_config(self, base, space, z, name, controller=None):
+    def tuned_config(self, base, space, z, name, controller=None, loop=None):
+        if loop is None and space.floor_load is not None:
+            loop = self.build(None, base)
         d = base.to_dict()
-        d["controller"].update(space.config_values(z))
+        d["controller"].update(space.config_values(z, loop))
         d["run"]["name"] = name
         d["run"]["save_history"] = True
         return C.parse_config(d, source=f"tuned {name}")
@@ -425,14 +428,14 @@ class LandingTuning(TuningKind):
     def section(self, cfg):
         return f"controllers.{cfg.tuning.controller}"
 
-    def tuned_config(self, base, space, z, name, controller=None):
+    def tuned_config(self, base, space, z, name, controller=None, loop=None):
         if controller not in CONTROLLERS:
             raise ConfigError(
                 f"tuned {name}: controller = {controller!r}: name the update law the tuned "
                 f"numbers belong to, one of {list(CONTROLLERS)}"
             )
         d = base.model_dump(mode="json", exclude_none=True)
-        for key, value in space.config_values(z).items():
+        for key, value in space.config_values(z, loop).items():
             parent, leaf = _at(d, key if "." in key else f"controllers.{controller}.{key}")
             parent[leaf] = value
         return parse_landing_config(d, source=f"tuned {name}")

@@ -34,7 +34,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..components._reference import IntegralReference
-from ..controllers._mrac import MRAC, matching_gains, projection_loads
+from ..controllers._mrac import MRAC, matching_gains, projection_law, projection_loads
 from ..loops._places import LANDING_PLACES, PITCH_PLACES, Place
 
 _DEG = float(np.pi / 180.0)
@@ -215,6 +215,7 @@ class ParameterSpace(eqx.Module):
     kind: str = eqx.field(static=True, default="pitch")
     tied: tuple[bool, ...] = eqx.field(static=True, default=())
     redesign: Callable | None = eqx.field(static=True, default=None)
+    floor_load: float | None = eqx.field(static=True, default=None)
 
     def __check_init__(self):
         if self.kind not in TUNABLE_TABLES:
@@ -230,6 +231,17 @@ class ParameterSpace(eqx.Module):
             raise ValueError("ParameterSpace: one Bounds per tunable name")
         if self.tied and len(self.tied) != len(self.names):
             raise ValueError("ParameterSpace: tied needs one flag per tunable name")
+        if self.floor_load is not None:
+            if "theta_max" not in self.names or self.kind != "pitch":
+                raise ValueError(
+                    "ParameterSpace: floor_load floors the pitch loop's theta_max; it is "
+                    "not among the tunables"
+                )
+            if not 0.0 < self.floor_load < 1.0:
+                raise ValueError(
+                    f"ParameterSpace: floor_load = {self.floor_load}: must lie in (0, 1), "
+                    "the matched gains inside the projection's inner set"
+                )
 
     @property
     def table(self) -> dict[str, Tunable]:
@@ -290,14 +302,29 @@ class ParameterSpace(eqx.Module):
         )
         if any(table[n].reference for n in self.names):
             if self.redesign is not None:
-                return self.redesign(old, loop)
-            loop = rematch_initial_gains(old, loop, self.design_time)
+                loop = self.redesign(old, loop)
+            else:
+                loop = rematch_initial_gains(old, loop, self.design_time)
+        if self.floor_load is not None:
+            upper = self.bounds[self.names.index("theta_max")].upper
+            loop = floor_projection_bound(loop, self.floor_load, upper)
         return loop
 
-    def config_values(self, z: dict) -> dict:
-        """``{config_key: value}`` in config units of ``z`` (see :attr:`Tunable.listed`)."""
+    def config_values(self, z: dict, loop=None) -> dict:
+        """``{config_key: value}`` in config units of ``z`` (see :attr:`Tunable.listed`):
+        the numbers the loop ``apply(loop, z)`` flies. With :attr:`floor_load` the
+        projection bound depends on the other tunables (:func:`floor_projection_bound`),
+        so the base ``loop`` is needed and the bound is read back from the applied loop."""
+        values = self.to_values(z)
+        if self.floor_load is not None:
+            if loop is None:
+                raise ValueError(
+                    "ParameterSpace.config_values: theta_max is floored at the matched "
+                    "gains' need (floor_load); pass the base loop"
+                )
+            values["theta_max"] = self.get(self.apply(loop, z), "theta_max")
         out = {}
-        for name, value in self.to_values(z).items():
+        for name, value in values.items():
             t = self.table[name]
             v = np.asarray(value, dtype=float) / t.scale
             out[t.config_key] = v.tolist() if t.listed or v.size > 1 else float(v.reshape(()))
@@ -326,6 +353,40 @@ def rematch_initial_gains(old_loop, new_loop, design_time: float):
     mu_a, mu_c = _design_coefficients(old_loop.controller, design_time)
     gains = matching_gains(mu_a, mu_c, new_loop.controller.reference, design_time)
     return eqx.tree_at(lambda lp: lp.controller.initial_gains, new_loop, gains)
+
+
+FLOOR_WIDTH = 0.01
+"""Width of :func:`floor_projection_bound`'s smooth floor, a fraction of the floor."""
+
+
+def floor_projection_bound(loop, load: float, upper: float | None = None):
+    """``loop`` with its projection bound floored smoothly at the matched gains' need.
+
+    The floor is ``f = |Theta_0| sqrt(1 + eps) / load`` per gain column (the largest
+    column's for one shared bound), capped at ``upper``. The bound becomes
+    ``f + w softplus((theta_max - f) / w)`` with ``w =`` :data:`FLOOR_WIDTH` ``f``, so
+    ``theta_max`` far above the floor is kept (to ``w exp(-(theta_max - f) / w)``) and
+    the initial gains' :func:`projection_load` never exceeds ``load`` (up to the cap).
+    Tuning a bandwidth raises the matched gains; with the floor the bound follows them,
+    where :class:`~jaxfc.tuning.TuningProblem`'s load penalty is a wall the line searches
+    of a gradient method stall at. Smooth in every tunable; traceable."""
+    law = projection_law(loop.controller)
+    if law is None:
+        raise ValueError("floor_projection_bound: the controller has no ellipsoidal projection")
+    theta = law.theta_max
+    need = jnp.linalg.norm(loop.controller.initial_gains, axis=0)
+    need = need * jnp.sqrt(1.0 + law.epsilon) / load
+    if need.size == theta.size:
+        need = need.reshape(theta.shape)
+    else:  # one bound shared by the columns
+        need = jnp.full_like(theta, need.max())
+    if upper is not None:
+        need = jnp.minimum(need, upper)
+    width = FLOOR_WIDTH * need
+    floored = need + width * jax.nn.softplus((theta - need) / width)
+    if upper is not None:
+        floored = jnp.minimum(floored, upper)
+    return eqx.tree_at(TUNABLES["theta_max"].get, loop, floored.astype(theta.dtype))
 
 
 def projection_load(loop):

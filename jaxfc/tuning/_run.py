@@ -101,6 +101,7 @@ def build_problem(cfg: TuneConfig, base, study: S.StudyConfig):
         kind.name,
         kind.tied(cfg, base),
         kind.redesign(cfg, base),
+        cfg.tunables["theta_max"].floor_load if "theta_max" in cfg.tunables else None,
     )
     o = cfg.objective
     margins = None
@@ -165,11 +166,15 @@ def selection_cases(cfg: TuneConfig, base, study: S.StudyConfig, problem: Tuning
     return dispersed_cases(spec, cfg.selection.seed, cfg.selection.cases, problem.loop)
 
 
-def tuned_config(base, space: ParameterSpace, z, name: str, controller: str | None = None):
+def tuned_config(
+    base, space: ParameterSpace, z, name: str, controller: str | None = None, loop=None
+):
     """The base config with the tuned numbers, validated: a run config with them in its
     ``[controller]`` section, or a landing config with them in ``[controllers.<law>]`` of
-    the update law ``controller`` (``tuning.controller``)."""
-    return tuning_kind_of(base).tuned_config(base, space, z, name, controller)
+    the update law ``controller`` (``tuning.controller``). ``loop``: the base closed loop
+    (built from ``base`` when needed and not given; see
+    :meth:`~jaxfc.tuning.ParameterSpace.config_values`)."""
+    return tuning_kind_of(base).tuned_config(base, space, z, name, controller, loop)
 
 
 def _summary(e: dict) -> dict:
@@ -183,7 +188,7 @@ def _summary(e: dict) -> dict:
     }
 
 
-def _history_rows(space, history, weights) -> list[dict]:
+def _history_rows(space, loop, history, weights) -> list[dict]:
     rows = []
     for h in history:
         aux = h["aux"] if isinstance(h["aux"], dict) else {}
@@ -197,7 +202,7 @@ def _history_rows(space, history, weights) -> list[dict]:
             "step_scale": h.get("step_scale", 1.0),
             "evaluations": h.get("evaluations", 1),
         }
-        for key, v in space.config_values(h["z"]).items():
+        for key, v in space.config_values(h["z"], loop).items():
             for i, x in enumerate(np.atleast_1d(v)):
                 row[key if np.ndim(v) == 0 else f"{key}[{i}]"] = x
         for term in weights:
@@ -311,7 +316,9 @@ def _run_gradient(cfg: TuneConfig, problem: TuningProblem, z0, callback):
         ok = [h[k]["value"] for h in histories if k < len(h) and h[k]["accepted"]]
         trace.append(min(ok) if ok else None)
     info["best_start"] = best
-    info["start_points"] = [problem.space.config_values(_at(zs, s)) for s in range(o.starts)]
+    info["start_points"] = [
+        problem.space.config_values(_at(zs, s), problem.loop) for s in range(o.starts)
+    ]
     info["cases"] = [n * o.starts * (k + 1) for k in range(steps)]
     info["trace"] = trace
     everything = [e for h in histories for e in h]
@@ -408,7 +415,7 @@ def run_tuning(path, out_root="tuning", overrides=None, progress: bool = True) -
             "chosen_step": history[chosen]["step"],
             "candidates": [
                 {k: v for k, v in r.items() if k != "index"}
-                | {"config_values": space.config_values(history[r["index"]]["z"])}
+                | {"config_values": space.config_values(history[r["index"]]["z"], problem.loop)}
                 for r in rows
             ],
         }
@@ -441,14 +448,16 @@ def run_tuning(path, out_root="tuning", overrides=None, progress: bool = True) -
             "best_smooth": float(np.min(trace)),
             "train": _summary(scored["train"]),
             "validation": _summary(scored["validation"]),
-            "config_values": space.config_values(z_b),
+            "config_values": space.config_values(z_b, problem.loop),
         }
         if cfg.optimizer.steps == 0:  # a derivative-free tuning: its best is the tuned one
             z_best, after = z_b, scored
     timings["total_s"] = time.perf_counter() - t_start
 
     kind = tuning_kind_of(base)
-    tuned = tuned_config(base, space, z_best, f"{cfg.tuning.name}-tuned", cfg.tuning.controller)
+    tuned = tuned_config(
+        base, space, z_best, f"{cfg.tuning.name}-tuned", cfg.tuning.controller, problem.loop
+    )
     info = {
         "hash": hashlib.sha256(json.dumps(cfg.to_dict(), sort_keys=True).encode()).hexdigest()[:16],
         "tuning": cfg.to_dict(),
@@ -457,8 +466,8 @@ def run_tuning(path, out_root="tuning", overrides=None, progress: bool = True) -
         "tunables": {n: space.table[n].description for n in space.names},
         "config_section": kind.section(cfg),
         "config_keys": {n: space.table[n].config_key for n in space.names},
-        "start": space.config_values(z0),
-        "tuned": space.config_values(z_best),
+        "start": space.config_values(z0, problem.loop),
+        "tuned": space.config_values(z_best, problem.loop),
         "tuned_by": (
             cfg.baseline.method
             if cfg.optimizer.steps == 0 and baseline is not None
@@ -497,7 +506,7 @@ def run_tuning(path, out_root="tuning", overrides=None, progress: bool = True) -
         study,
         tuned,
         info,
-        _history_rows(space, entries, weights),
+        _history_rows(space, problem.loop, entries, weights),
         write_tuning_report,
     )
 
