@@ -55,6 +55,11 @@ SMALL = [
             ["tunables.theta_max.floor_load=0.99"],
             r"tunables\.theta_max\.floor_load = 0\.99: must be below 0\.98",
         ),
+        (
+            ["objective.cvar_width=0.05"],
+            r"objective\.cvar_width = 0\.05: only for objective\.aggregation = 'cvar' "
+            r"\(aggregation is 'mean'\)",
+        ),
         (["objective.weights.iea=1.0"], r"objective\.weights\.iea: unknown term"),
         (
             ["objective.aggregation=worst_k", "objective.k=9"],

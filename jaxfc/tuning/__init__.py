@@ -39,6 +39,8 @@ from ._parameters import Tunable as Tunable
 from ._parameters import TUNABLE_TABLES as TUNABLE_TABLES
 from ._parameters import TUNABLES as TUNABLES
 from ._objective import aggregate as aggregate
+from ._objective import CVAR_BISECTIONS as CVAR_BISECTIONS
+from ._objective import smooth_cvar as smooth_cvar
 from ._objective import case_terms as case_terms
 from ._objective import crossing_fraction as crossing_fraction
 from ._objective import crossings as crossings

@@ -136,6 +136,7 @@ class ObjectiveSection(StrictModel):
     divergence_penalty: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 100.0
     smoothing_band: Annotated[float, Field(gt=0, lt=1)] = 0.05
     surrogate: Literal["band", "crossing"] = "band"
+    cvar_width: PositiveFloat | None = None
     margins: MarginSpec | None = None
     stability_guard: StabilityGuardSpec | None = None
 
@@ -252,6 +253,11 @@ def _check(cfg: TuneConfig, source: str, kind: str = "pitch") -> None:
         raise ConfigError(
             f"{source}: objective.smoothing_band = {o.smoothing_band}: only for "
             f"objective.surrogate = 'band' (surrogate is {o.surrogate!r}, which has no band)"
+        )
+    if o.cvar_width is not None and o.aggregation != "cvar":
+        raise ConfigError(
+            f"{source}: objective.cvar_width = {o.cvar_width}: only for objective.aggregation"
+            f" = 'cvar' (aggregation is {o.aggregation!r})"
         )
     if o.aggregation == "worst_k" and o.k > cfg.train.cases:
         raise ConfigError(

@@ -264,10 +264,13 @@ def case_terms(
     return {k: v * _DEGREES if k in terms.angle else v for k, v in m.items() if k in terms.units}
 
 
-def aggregate(values, kind: str = "mean", k: int = 1, alpha: float = 0.9):
+def aggregate(
+    values, kind: str = "mean", k: int = 1, alpha: float = 0.9, width: float | None = None
+):
     """Robust aggregate of per-case values ``(n,)``: ``"mean"``, ``"worst_k"`` (mean of
     the ``k`` largest) or ``"cvar"`` (mean of the worst ``1 - alpha`` fraction, the
-    boundary case weighted by its fraction: the discrete CVaR of Rockafellar-Uryasev)."""
+    boundary case weighted by its fraction: the discrete CVaR of Rockafellar-Uryasev);
+    with ``width`` the CVaR is :func:`smooth_cvar`'s."""
     n = values.shape[0]
     if kind == "mean":
         return jnp.mean(values)
@@ -278,6 +281,8 @@ def aggregate(values, kind: str = "mean", k: int = 1, alpha: float = 0.9):
     if kind == "cvar":
         if not 0.0 <= alpha < 1.0:
             raise ValueError(f"cvar: alpha = {alpha} must be in [0, 1)")
+        if width is not None:
+            return smooth_cvar(values, alpha, width)
         tail = (1.0 - alpha) * n  # cases in the tail, possibly fractional
         whole = int(np.floor(tail + 1e-9))
         frac = tail - whole
@@ -288,6 +293,39 @@ def aggregate(values, kind: str = "mean", k: int = 1, alpha: float = 0.9):
             weights[whole] = frac
         return jnp.sum(top * weights) / tail
     raise ValueError(f"aggregation {kind!r} unknown; use 'mean', 'worst_k' or 'cvar'")
+
+
+CVAR_BISECTIONS = 64
+"""Bisection steps of :func:`smooth_cvar`'s threshold (float32's resolution of any bracket)."""
+
+
+def smooth_cvar(values, alpha: float, width: float):
+    """The CVaR at ``alpha`` of per-case values ``(n,)`` with its kinks rounded off:
+    Rockafellar and Uryasev's ``min_t t + sum_i relu(x_i - t) / m`` (``m = (1 - alpha) n``
+    cases in the tail), each ``relu`` a softplus of ``width`` (the values' unit).
+
+    The exact CVaR changes slope where two cases swap places at the tail's edge, so a
+    gradient method's line search stalls there; this one is smooth. It lies between the
+    exact CVaR and the exact CVaR plus ``width n ln 2 / m`` (in practice far less: only
+    the cases within a few widths of the threshold add), and tends to it as ``width ->
+    0``. Its gradient is ``sigmoid((x_i - t*) / width) / m``, weights that sum to one, at
+    the threshold ``t*`` where they do, found by bisection (with its derivative zero
+    there the threshold needs no derivative of its own: Danskin's theorem)."""
+    n = values.shape[0]
+    tail = (1.0 - alpha) * n
+    x = jax.lax.stop_gradient(values)
+    # Sum_i sigmoid((x_i - t) / width) falls from n to 0 as t rises through the values.
+    lo, hi = jnp.min(x) - 40.0 * width, jnp.max(x) + 40.0 * width
+
+    def halve(_, bracket):
+        lo, hi = bracket
+        mid = 0.5 * (lo + hi)
+        above = jnp.sum(jax.nn.sigmoid((x - mid) / width)) > tail
+        return jnp.where(above, mid, lo), jnp.where(above, hi, mid)
+
+    lo, hi = jax.lax.fori_loop(0, CVAR_BISECTIONS, halve, (lo, hi))
+    t = jax.lax.stop_gradient(0.5 * (lo + hi))
+    return t + width * jnp.sum(jax.nn.softplus((values - t) / width)) / tail
 
 
 @dataclass(frozen=True)
@@ -450,6 +488,8 @@ class Objective:
         stability: a :class:`StabilityGuard`, or ``None``.
         kind: the loop kind (:data:`TERM_SETS`) whose terms ``weights`` names.
         surrogate: the time-on-limit surrogate, a key of :data:`SURROGATES`.
+        cvar_width: the smooth objective's CVaR is :func:`smooth_cvar` of this width
+            (``None``: the exact CVaR in both); the exact objective's is always exact.
     """
 
     weights: dict = field(default_factory=lambda: {"iae": 1.0})
@@ -462,9 +502,15 @@ class Objective:
     stability: StabilityGuard | None = None
     kind: str = "pitch"
     surrogate: str = "band"
+    cvar_width: float | None = None
 
     def __post_init__(self):
         _check_surrogate(self.surrogate, "objective surrogate")
+        if self.cvar_width is not None and not (self.aggregation == "cvar" and self.cvar_width > 0):
+            raise ValueError(
+                f"objective cvar_width = {self.cvar_width}: a positive width, only with the "
+                f"'cvar' aggregation (aggregation is {self.aggregation!r})"
+            )
         if self.kind not in TERM_SETS:
             raise ValueError(f"loop kind {self.kind!r} unknown; kinds: {', '.join(TERM_SETS)}")
         units = self.terms.units
@@ -539,5 +585,12 @@ class Objective:
             "terms": {k: jnp.mean(terms[k]) for k in self.weights},
             "per_case": per_case,
             "diverged": jnp.mean(diverged),
-            "value": aggregate(per_case, self.aggregation, self.k, self.alpha),
+            "value": self.aggregate(per_case, smooth),
         }
+
+    def aggregate(self, per_case, smooth: bool):
+        """The aggregate of per-case values ``(n,)`` (:func:`aggregate`): with ``smooth``
+        the smooth objective's (its CVaR :func:`smooth_cvar` when :attr:`cvar_width` is
+        set), otherwise the exact objective's."""
+        width = self.cvar_width if smooth else None
+        return aggregate(per_case, self.aggregation, self.k, self.alpha, width)

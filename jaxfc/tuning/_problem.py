@@ -34,7 +34,6 @@ from ..studies._dispersion import (
 from ._objective import (
     MARGIN_KEYS,
     Objective,
-    aggregate,
     crossings,
     margin_penalty,
     stability_penalty,
@@ -283,10 +282,8 @@ class TuningProblem:
         }
 
         return {
-            "exact": float(aggregate(jnp.asarray(per_exact), obj.aggregation, obj.k, obj.alpha))
-            + penalty,
-            "smooth": float(aggregate(jnp.asarray(per_smooth), obj.aggregation, obj.k, obj.alpha))
-            + penalty,
+            "exact": float(obj.aggregate(jnp.asarray(per_exact), smooth=False)) + penalty,
+            "smooth": float(obj.aggregate(jnp.asarray(per_smooth), smooth=True)) + penalty,
             "margin_penalty": penalty,
             "margins": chunks[0]["margins"],
             "terms": {k: float(np.mean(v)) for k, v in case_terms.items()},
@@ -392,9 +389,9 @@ class TuningProblem:
             zs, loop, names, values, keys, found, gradient=self.gradient_mode
         )
         o = self.objective
-        agg = jax.vmap(lambda v: aggregate(v, o.aggregation, o.k, o.alpha))
-        smooth = agg(out["per_case_smooth"]) + out["margin_penalty"]
-        exact = agg(out["per_case_exact"]) + out["margin_penalty"]
+        smooth = jax.vmap(lambda v: o.aggregate(v, smooth=True))(out["per_case_smooth"])
+        exact = jax.vmap(lambda v: o.aggregate(v, smooth=False))(out["per_case_exact"])
+        smooth, exact = smooth + out["margin_penalty"], exact + out["margin_penalty"]
         aux = {
             "smooth": smooth,
             "exact": exact,
@@ -437,16 +434,16 @@ class TuningProblem:
         self.case_evaluations += size * b.size
         o = self.objective
 
-        def agg(v):
-            return float(aggregate(jnp.asarray(v), o.aggregation, o.k, o.alpha))
+        def agg(v, smooth):
+            return float(o.aggregate(jnp.asarray(v), smooth))
 
         penalty = [float(p) for p in out["margin_penalty"]]
         return {
             "exact": np.array(
-                [agg(v) + p for v, p in zip(out["per_case_exact"], penalty, strict=True)]
+                [agg(v, False) + p for v, p in zip(out["per_case_exact"], penalty, strict=True)]
             ),
             "smooth": np.array(
-                [agg(v) + p for v, p in zip(out["per_case_smooth"], penalty, strict=True)]
+                [agg(v, True) + p for v, p in zip(out["per_case_smooth"], penalty, strict=True)]
             ),
             "margin_penalty": np.array(penalty),
             "margins": out["margins"],

@@ -129,6 +129,7 @@ def build_problem(cfg: TuneConfig, base, study: S.StudyConfig):
         guard,
         kind.name,
         o.surrogate,
+        o.cvar_width,
     )
     spec = S.build_spec(study, kind.name) if study.dispersions else None
     train = dispersed_cases(spec, cfg.train.seed, cfg.train.cases, loop)
