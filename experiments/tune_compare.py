@@ -509,6 +509,8 @@ def report(folder: Path) -> dict:
     """``table.md`` / ``table.csv``, ``trace.csv``, the figures and the verdict, from
     ``folder/compare.json``; prints the table and the verdict."""
     result = json.loads((folder / "compare.json").read_text())
+    # Methods in the order of METHODS, however many processes ran them.
+    result["methods"] = {m: result["methods"][m] for m in METHODS if m in result["methods"]}
     rows, verdict = summarise(result)
     write_table(rows, COLUMNS, folder / "table.md", folder / "table.csv")
     with open(folder / "trace.csv", "w") as f:
