@@ -10,6 +10,7 @@ from ._mrac import check_projection as check_projection
 from ._mrac import matching_gains as matching_gains
 from ._mrac import MRAC as MRAC
 from ._mrac import projection_headroom as projection_headroom
+from ._mrac import projection_law as projection_law
 from ._mrac import projection_loads as projection_loads
 from ._mrac import Regressor as Regressor
 from ._mrac import StateCommandRegressor as StateCommandRegressor
