@@ -304,8 +304,8 @@ def smooth_cvar(values, alpha: float, width: float):
     Rockafellar and Uryasev's ``min_t t + sum_i relu(x_i - t) / m`` (``m = (1 - alpha) n``
     cases in the tail), each ``relu`` a softplus of ``width`` (the values' unit).
 
-    The exact CVaR changes slope where two cases swap places at the tail's edge, so a
-    gradient method's line search stalls there; this one is smooth. It lies between the
+    The exact CVaR changes slope where two cases swap places at the tail's edge, a kink
+    a gradient method's line search can stall at; this one is smooth. It lies between the
     exact CVaR and the exact CVaR plus ``width n ln 2 / m`` (in practice far less: only
     the cases within a few widths of the threshold add), and tends to it as ``width ->
     0``. Its gradient is ``sigmoid((x_i - t*) / width) / m``, weights that sum to one, at

@@ -374,8 +374,8 @@ def floor_projection_bound(loop, load: float, upper: float | None = None):
     if law is None:
         raise ValueError("floor_projection_bound: the controller has no ellipsoidal projection")
     theta = law.theta_max
-    need = jnp.linalg.norm(loop.controller.initial_gains, axis=0)
-    need = need * jnp.sqrt(1.0 + law.epsilon) / load
+    # The bound at which each column's load (projection_loads) would be ``load``.
+    need = projection_loads(loop.controller) * theta / load
     if need.size == theta.size:
         need = need.reshape(theta.shape)
     else:  # one bound shared by the columns
