@@ -12,7 +12,8 @@ dispersions; configs/tuning/):
   per gain), validated here on 256 cases;
 * ``b``: ``flexible_schedule.toml``, the chapter-3 dead-zone autopilot with 24 tunables
   (omega_m(t), zeta_m(t) at 9 knots, Gamma per gain, projection bound, dead-zone width);
-* ``c``: ``flexible_schedule_cvar.toml``, problem (b) with the CVaR at alpha = 0.9.
+* ``c``: ``flexible_schedule_cvar.toml``, problem (b) with the CVaR at alpha = 0.9, trained
+  on 64 cases (a tail of 6.4).
 
 Methods, all on the problem's smooth training objective from the same start:
 

@@ -641,8 +641,8 @@ def test_tune_with_lbfgs_and_cmaes_writes_the_usual_folder_and_counts_honestly(
 
 def test_the_comparison_problems_have_the_sizes_and_objectives_they_state():
     """experiments/tune_compare.py's problems: (a) 5 tunables, (b) 24 (omega_m, zeta_m at
-    9 knots, 4 Gammas, projection bound, dead-zone width) on the mean, (c) the same on the
-    CVaR at alpha = 0.9; and (b) starts at the constant chapter-3 dead-zone design: its
+    9 knots, 4 Gammas, projection bound, dead-zone width) on the mean over 32 training
+    cases, (c) the same on the CVaR at alpha = 0.9 over 64 (a tail of 6.4 cases); and (b) starts at the constant chapter-3 dead-zone design: its
     flat schedule's loop has the constant design's vector field to the bit."""
     from jaxfc.config import build_closed_loop
     from jaxfc.studies import load_controllers, with_controller
@@ -657,6 +657,7 @@ def test_the_comparison_problems_have_the_sizes_and_objectives_they_state():
             cfg.objective.aggregation,
             problem.objective.surrogate,
             problem.space.floor_load,
+            problem.train.size,
         )
         if name == "flexible_schedule":
             assert validation.size == 256 and problem.train.size == 32
@@ -674,9 +675,9 @@ def test_the_comparison_problems_have_the_sizes_and_objectives_they_state():
                 ):
                     assert np.asarray(a).tobytes() == np.asarray(b).tobytes()
     assert sizes == {
-        "flexible_adaptive_pd": (5, "mean", "band", None),
-        "flexible_schedule": (24, "mean", "crossing", 0.97),
-        "flexible_schedule_cvar": (24, "cvar", "crossing", 0.97),
+        "flexible_adaptive_pd": (5, "mean", "band", None, 32),
+        "flexible_schedule": (24, "mean", "crossing", 0.97, 32),
+        "flexible_schedule_cvar": (24, "cvar", "crossing", 0.97, 64),
     }
 
 
