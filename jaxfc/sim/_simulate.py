@@ -203,9 +203,9 @@ def simulate(
     (5 steps of 2 ms in a 10 ms frame) keeps about log2 of its steps and recomputes the
     rest, and the frame's own rematerialisation recomputes it again: each frame's forward
     is flown several times over in the reverse pass. With a ``gradient`` mode each frame
-    is instead a ``lax.scan`` over the same diffrax solver's ``step`` (same method, same
-    step times; the values agree with the diffeqsolve flight to float32 rounding, not
-    bit for bit), which JAX differentiates like any scan, and the frames are kept as:
+    is instead a loop over the same diffrax solver's ``step`` (same method, same step
+    times; the values agree with the diffeqsolve flight to float32 rounding, not bit for
+    bit): a ``lax.scan``, which JAX differentiates like any scan, with the frames kept as:
 
     * ``"reverse"``: each frame rematerialised in the reverse pass (``jax.checkpoint``):
       the scan stores one carry per frame and recomputes one frame's forward at a time;
@@ -213,8 +213,9 @@ def simulate(
       is stored, and one block's residuals at a time (memory ~ sqrt of the frame count);
     * ``"reverse_store"``: every step's residuals stored (no recomputation; memory grows
       with cases x frames x the loop's intermediates);
-    * ``"forward"``: nothing rematerialised; for ``jax.jvp`` / ``jax.jacfwd``, whose
-      tangents are carried along the flight and store nothing.
+    * ``"forward"``: nothing rematerialised, and the frame's steps a ``lax.while_loop``
+      (faster code than the scan, and not reverse-differentiable): for ``jax.jvp`` /
+      ``jax.jacfwd`` only, whose tangents are carried along the flight and store nothing.
 
     Jit it with ``t_final``, ``dt``, ``solver``, ``save_history``, ``gradient``,
     ``block`` and ``save_at`` static.
@@ -305,7 +306,9 @@ def simulate(
             y_end = jax.tree_util.tree_map(lambda a: a[-1], sol.ys)
             step_peaks = sol.solver_state[1]
         else:
-            y_end, step_peaks = _stepped_frame(term, ode_solver, y, (t0, meas), frame, dt, steps)
+            y_end, step_peaks = _stepped_frame(
+                term, ode_solver, y, (t0, meas), frame, dt, steps, gradient == "forward"
+            )
         new_status = frozen.status(t0 + frame, y_end)
         ok = status == 0
         failing = ok & (new_status != 0)
@@ -403,20 +406,39 @@ def _declared(system: AbstractSystem, y0, batch: tuple[int, ...]):
     return integrals, peaks
 
 
-def _stepped_frame(term, solver, y, args, frame: float, dt: float, steps: int):
-    """One frame as a ``lax.scan`` over ``solver.step`` (a :class:`RunningPeaks`), at the
-    step times a constant-step ``diffeqsolve`` from 0 to ``frame`` takes: ``i dt``, the
-    last step ending exactly at ``frame``. Returns ``(y at frame, the frame's peaks)``."""
-    index = jnp.arange(steps, dtype=jnp.result_type(float))
+def _stepped_frame(
+    term, solver, y, args, frame: float, dt: float, steps: int, forward: bool = False
+):
+    """One frame as a loop over ``solver.step`` (a :class:`RunningPeaks`), at the step
+    times a constant-step ``diffeqsolve`` from 0 to ``frame`` takes: ``i dt``, the last
+    step ending exactly at ``frame``. Returns ``(y at frame, the frame's peaks)``.
 
-    def one_step(carry, i):
-        y, state = carry
-        t1 = jnp.where(i == steps - 1, frame, (i + 1) * dt)
-        y, _, _, state, _ = solver.step(term, i * dt, t1, y, args, state, False)
-        return (y, state), None
+    The loop is a ``lax.scan``, which reverse mode differentiates; for ``forward`` (a
+    flight differentiated by ``jax.jvp`` only) a ``lax.while_loop`` over the same steps,
+    which XLA compiles into faster code here: the five-tangent gradient of
+    ``benchmarks/bench_gradient.py`` takes about 5 % less time (docs/benchmarks.md)."""
+
+    def advance(i, y, state):
+        t = i.astype(jnp.result_type(float))
+        t1 = jnp.where(i == steps - 1, frame, (t + 1) * dt)
+        y, _, _, state, _ = solver.step(term, t * dt, t1, y, args, state, False)
+        return y, state
 
     state = solver.init(term, 0.0, dt, y, args)
-    (y, state), _ = jax.lax.scan(one_step, (y, state), index)
+    if forward:
+
+        def body(carry):
+            i, y, state = carry
+            return (i + 1, *advance(i, y, state))
+
+        start = (jnp.zeros((), jnp.int32), y, state)
+        _, y, state = jax.lax.while_loop(lambda c: c[0] < steps, body, start)
+    else:
+
+        def one_step(carry, i):
+            return advance(i, *carry), None
+
+        (y, state), _ = jax.lax.scan(one_step, (y, state), jnp.arange(steps, dtype=jnp.int32))
     return y, state[1]
 
 
