@@ -174,7 +174,9 @@ def test_stepped_flight_is_the_simulated_flight_to_float32_rounding():
         )(batch, keys)
 
     exact = fly(None)
-    for mode in ("forward",):  # every mode flies the same stepped frames
+    # The reverse modes step a frame in a scan (they differ only in what the reverse pass
+    # keeps), forward mode in a while_loop: one of each.
+    for mode in ("forward", "reverse"):
         stepped = fly(mode)
         for name, value in exact.metrics.items():
             np.testing.assert_allclose(stepped.metrics[name], value, rtol=1e-5, atol=1e-9)
