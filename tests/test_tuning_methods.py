@@ -642,8 +642,9 @@ def test_tune_with_lbfgs_and_cmaes_writes_the_usual_folder_and_counts_honestly(
 def test_the_comparison_problems_have_the_sizes_and_objectives_they_state():
     """experiments/tune_compare.py's problems: (a) 5 tunables, (b) 24 (omega_m, zeta_m at
     9 knots, 4 Gammas, projection bound, dead-zone width) on the mean over 32 training
-    cases, (c) the same on the CVaR at alpha = 0.9 over 64 (a tail of 6.4 cases); and (b) starts at the constant chapter-3 dead-zone design: its
-    flat schedule's loop has the constant design's vector field to the bit."""
+    cases, (c) the same on the CVaR at alpha = 0.9 over 64 (a tail of 6.4 cases); and (b)
+    starts at the constant chapter-3 dead-zone design: its flat schedule's loop has the
+    constant design's vector field to the bit."""
     from jaxfc.config import build_closed_loop
     from jaxfc.studies import load_controllers, with_controller
     from jaxfc.tuning import build_problem, load_tuning
